@@ -1,0 +1,44 @@
+"""mpcbuilder: MPC primitives that form an algebra, in JAX.
+
+Compose primitives with ``+`` (the paper's ⊕, :func:`compose`), wrap them in an
+:class:`OCP`, join two OCPs with :func:`iocp`, check feasibility with
+:func:`check_feasibility`, and solve with :class:`MPPI`.
+"""
+
+from mpcbuilder.commands import Command
+from mpcbuilder.compose import Composite, CompositionError, compose
+from mpcbuilder.feasibility import Feasibility, check_feasibility
+from mpcbuilder.iocp import Intermediate, iocp
+from mpcbuilder.jit_cache import StructureCache
+from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
+from mpcbuilder.primitive import Empty, Primitive, Stage
+from mpcbuilder.report import Feedback, SwitchStatus, Violation
+from mpcbuilder.scene import Observation
+from mpcbuilder.solvers.mppi import MPPI, MPPIParams, MPPIResult, MPPIState
+
+__all__ = [
+    "MPPI",
+    "OCP",
+    "Command",
+    "Composite",
+    "CompositionError",
+    "Empty",
+    "Feasibility",
+    "Feedback",
+    "Intermediate",
+    "MPPIParams",
+    "MPPIResult",
+    "MPPIState",
+    "Observation",
+    "Penalty",
+    "Primitive",
+    "Stage",
+    "StructureCache",
+    "SwitchStatus",
+    "Trajectory",
+    "Violation",
+    "check_feasibility",
+    "compose",
+    "iocp",
+    "shift",
+]

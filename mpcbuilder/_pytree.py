@@ -1,0 +1,75 @@
+"""Frozen dataclass pytrees: numbers are leaves, structure is static.
+
+This is equinox's data model without the dependency: ``jax.tree_util.register_dataclass``
+on a frozen dataclass, fields marked ``static()`` go into the treedef (and therefore the
+jit cache key), every other field is a leaf.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+T = TypeVar("T")
+
+DTYPE = jnp.float32
+
+
+def static(default: Any = dataclasses.MISSING, **kwargs: Any) -> Any:
+    """A dataclass field that is part of the structure (hashed into the jit cache key)."""
+    return dataclasses.field(default=default, metadata={"static": True}, **kwargs)
+
+
+def pytree_dataclass(cls: type[T]) -> type[T]:
+    """Make ``cls`` a frozen dataclass registered as a pytree (static fields via ``static()``)."""
+    cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
+    return jax.tree_util.register_dataclass(cls)
+
+
+def as_float(value: Any) -> Any:
+    """Convert a Python number / sequence / NumPy array to a strongly typed float32 array.
+
+    Anything else (a jax Array, a tracer, or the placeholder objects JAX passes when it
+    unflattens a treedef) is returned unchanged, so this is safe inside ``__post_init__``.
+    Strong float32 matters: a weakly typed Python float and a float32 array give different
+    jit cache keys, so a reference speed given as ``25`` one step and ``25.0`` the next
+    would otherwise recompile.
+    """
+    if isinstance(value, (bool, int, float, np.ndarray, np.number, list, tuple)):
+        return jnp.asarray(value, dtype=DTYPE)
+    if isinstance(value, jax.Array) and not isinstance(value, jax.core.Tracer):
+        if value.dtype != DTYPE or getattr(value, "weak_type", False):
+            return jnp.asarray(value, dtype=DTYPE)
+    return value
+
+
+def as_bool(value: Any) -> Any:
+    """Like :func:`as_float` for boolean masks."""
+    if isinstance(value, (bool, np.ndarray, np.bool_, list, tuple)):
+        return jnp.asarray(value, dtype=bool)
+    return value
+
+
+def is_concrete(value: Any) -> bool:
+    """True for arrays whose values are known (not tracers, not unflatten placeholders)."""
+    return isinstance(value, (np.ndarray, np.number)) or (
+        isinstance(value, jax.Array) and not isinstance(value, jax.core.Tracer)
+    )
+
+
+def convert_fields(obj: Any, floats: tuple[str, ...] = (), bools: tuple[str, ...] = ()) -> None:
+    """Convert the named fields of a frozen dataclass in place (for ``__post_init__``)."""
+    for name in floats:
+        object.__setattr__(obj, name, as_float(getattr(obj, name)))
+    for name in bools:
+        object.__setattr__(obj, name, as_bool(getattr(obj, name)))
+
+
+def check_shape(owner: str, name: str, value: Any, shape: tuple[int, ...]) -> None:
+    """Raise a clear ValueError if a concrete leaf has the wrong shape (tracers pass)."""
+    if is_concrete(value) and tuple(np.shape(value)) != tuple(shape):
+        raise ValueError(f"{owner}.{name} must have shape {shape}, got {tuple(np.shape(value))}")

@@ -1,0 +1,146 @@
+"""The intermediate OCP between two OCPs (paper Algorithm 1).
+
+``iocp(prev, target)`` has the state ``X_A × X_B`` (two copies, rolled out under the same
+input), the dynamics ``f_A × f_B``, the constraints of ``prev`` only, and the cost
+
+    J_A(x_A) + Σ_k [ρ_g Σ max(0, g_B(x_B))² + ρ_h ||h_B(x_B)||²]   (+ J_B(x_B) if asked).
+
+So it keeps the previous task's guarantees while pulling the state towards the target's
+feasible set; reverting to ``prev`` is feasible whenever the iOCP was, because the
+constraints are the same.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
+from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
+from mpcbuilder.ocp import OCP
+
+PREV, TARGET = "A/", "B/"
+
+
+def _view(x: State, prefix: str) -> dict[str, Array]:
+    n = len(prefix)
+    return {k[n:]: v for k, v in x.items() if k.startswith(prefix)}
+
+
+def _tag(x: State, prefix: str) -> dict[str, Array]:
+    return {prefix + k: v for k, v in x.items()}
+
+
+@pytree_dataclass
+class Intermediate(Primitive):
+    """The iOCP's composite primitive; build it with :func:`iocp`.
+
+    Attributes:
+      prev, target: the primitives of ``O_A = O_prev`` and ``O_B = O_target``.
+      rho_g, rho_h: penalty coefficients on the target's inequality / equality
+        constraints, default 100 and 100.
+      include_target_cost: also add ``J_B`` (static), default False.
+    """
+
+    prev: Primitive
+    target: Primitive
+    rho_g: Array = 100.0
+    rho_h: Array = 100.0
+    include_target_cost: bool = static(False)
+    name: str = static("iocp")
+
+    def __post_init__(self) -> None:
+        convert_fields(self, ("rho_g", "rho_h"))
+
+    @property
+    def input_names(self):  # type: ignore[override]
+        return self.prev.input_names
+
+    def state_spec(self) -> dict[str, Shape]:
+        return {**_tag(self.prev.state_spec(), PREV), **_tag(self.target.state_spec(), TARGET)}
+
+    def required_states(self) -> dict[str, Shape]:
+        return {
+            **_tag(self.prev.required_states(), PREV),
+            **_tag(self.target.required_states(), TARGET),
+        }
+
+    def inequality_names(self) -> tuple[str, ...]:
+        return self.prev.inequality_names()
+
+    def equality_names(self) -> tuple[str, ...]:
+        return self.prev.equality_names()
+
+    def initial_state(self) -> dict[str, Array]:
+        return {
+            **_tag(self.prev.initial_state(), PREV),
+            **_tag(self.target.initial_state(), TARGET),
+        }
+
+    def initial_state_from(self, x0: Mapping[str, Array]) -> dict[str, Array]:
+        # Both copies start from the same measured x(t).
+        return {
+            **_tag(self.prev.initial_state_from(x0), PREV),
+            **_tag(self.target.initial_state_from(x0), TARGET),
+        }
+
+    def dynamics(self, x: State, u: Array) -> dict[str, Array]:
+        return {
+            **_tag(self.prev.dynamics(_view(x, PREV), u), PREV),
+            **_tag(self.target.dynamics(_view(x, TARGET), u), TARGET),
+        }
+
+    def split(self, s: Stage) -> tuple[Stage, Stage]:
+        """The stage as seen by ``prev`` (copy A) and by ``target`` (copy B)."""
+        a = s._replace(x=_view(s.x, PREV), dx=_view(s.dx, PREV))
+        b = s._replace(x=_view(s.x, TARGET), dx=_view(s.dx, TARGET))
+        return a, b
+
+    def penalty(self, s_b: Stage) -> Array:
+        """``P_k = ρ_g Σ max(0, g_B)² + ρ_h ||h_B||²`` (Algorithm 1, line 7)."""
+        g = self.target.inequality(s_b)
+        h = self.target.equality(s_b)
+        return self.rho_g * (g.clip(min=0.0) ** 2).sum() + self.rho_h * (h * h).sum()
+
+    def cost(self, s: Stage) -> Array:
+        s_a, s_b = self.split(s)
+        j = self.prev.cost(s_a) + self.penalty(s_b)
+        if self.include_target_cost:
+            j = j + self.target.cost(s_b)
+        return j
+
+    def inequality(self, s: Stage) -> Array:
+        return self.prev.inequality(self.split(s)[0])
+
+    def equality(self, s: Stage) -> Array:
+        return self.prev.equality(self.split(s)[0])
+
+
+def iocp(
+    prev: OCP,
+    target: OCP,
+    rho_g: float | Array = 100.0,
+    rho_h: float | Array = 100.0,
+    include_target_cost: bool = False,
+) -> OCP:
+    """Build ``iOCP(O_prev, O_target)`` (Algorithm 1).
+
+    Args:
+      prev: the OCP being executed (``O_A``); its constraints are kept.
+      target: the OCP commanded (``O_B``); its constraints become penalties.
+      rho_g, rho_h: penalty coefficients ``ρ_g`` and ``ρ_h``.
+      include_target_cost: add ``J_B`` to the cost, as the paper's prose does. The default
+        (False) is Algorithm 1: for a lane change the lateral costs of LK and LC have their
+        minimum between the two lanes, so ``J_A + J_B`` would make the car straddle the
+        lane line while the target's gap is still closed.
+
+    Returns:
+      An :class:`OCP` with ``prev``'s horizon, Δτ and input bounds. Its initial state is
+      the same measured ``x(t)`` for both copies (``initial_state`` duplicates it).
+
+    Raises:
+      ValueError: if the two OCPs have different horizons.
+    """
+    if prev.horizon != target.horizon:
+        raise ValueError(f"horizons differ: {prev.horizon} vs {target.horizon}")
+    model = Intermediate(prev.model, target.model, rho_g, rho_h, include_target_cost)
+    return OCP(model, u_min=prev.u_min, u_max=prev.u_max, dt=prev.dt, horizon=prev.horizon)

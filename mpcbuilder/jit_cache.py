@@ -1,0 +1,76 @@
+"""A bounded, counted jit cache keyed by structure.
+
+``jax.jit`` already caches by the treedef of its arguments, but without a bound we control
+and without a count of compilations. :class:`StructureCache` keeps one jitted function per
+argument structure (the treedef: which primitives, how many slots, the horizon, ...) in an
+LRU of bounded size and counts traces, so "numbers never recompile, a new structure
+compiles once" is something a test can assert.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import jax
+
+log = logging.getLogger(__name__)
+
+
+class StructureCache:
+    """Jit ``fn`` once per argument structure, LRU-bounded, counting compilations.
+
+    Args:
+      fn: a pure function of pytrees.
+      maxsize: how many structures to keep compiled; the least recently used is dropped.
+      name: label for log messages.
+      **jit_kwargs: passed to :func:`jax.jit` (e.g. ``donate_argnums``).
+    """
+
+    def __init__(self, fn: Callable[..., Any], maxsize: int = 32, name: str = "", **jit_kwargs):
+        if maxsize < 1:
+            raise ValueError("maxsize must be >= 1")
+        self._fn = fn
+        self._jit_kwargs = jit_kwargs
+        self.maxsize = maxsize
+        self.name = name or getattr(fn, "__name__", "fn")
+        self._cache: collections.OrderedDict[Any, Callable[..., Any]] = collections.OrderedDict()
+        #: Number of traces (= XLA compilations) so far, over all structures.
+        self.compilations = 0
+        #: Number of structures dropped from the cache because it was full.
+        self.evictions = 0
+
+    def _traced(self, *args: Any) -> Any:
+        # Runs only while tracing: a side effect that counts compilations.
+        self.compilations += 1
+        log.info("%s: compiling structure #%d", self.name, self.compilations)
+        return self._fn(*args)
+
+    def get(self, *args: Any) -> Callable[..., Any]:
+        """The jitted function for the structure of ``args`` (created if needed)."""
+        key = jax.tree.structure(args)
+        fn = self._cache.get(key)
+        if fn is None:
+            # A fresh wrapper per structure: when evicted, its compiled code can be freed.
+            def wrapper(*a: Any) -> Any:
+                return self._traced(*a)
+
+            fn = jax.jit(wrapper, **self._jit_kwargs)
+            self._cache[key] = fn
+            if len(self._cache) > self.maxsize:
+                self._cache.popitem(last=False)
+                self.evictions += 1
+        else:
+            self._cache.move_to_end(key)
+        return fn
+
+    def __call__(self, *args: Any) -> Any:
+        return self.get(*args)(*args)
+
+    def __len__(self) -> int:
+        return len(self._cache)
+
+    def clear(self) -> None:
+        self._cache.clear()

@@ -1,0 +1,169 @@
+"""The MPC primitive P = (X, f, J, g, h) of the paper (eq. 8) and what it sees per step.
+
+A primitive owns a (possibly empty) slice of the state, gives the dynamics of that slice
+under the shared input ``u = (a, delta)``, and contributes a stage cost ``J``, inequality
+constraints ``g <= 0`` and equality constraints ``h == 0``. Every function is evaluated per
+horizon step ``k`` on a :class:`Stage`, which gives access to the whole composite state, the
+input ``u_k``, the previous input ``u_{k-1}`` (for the rate terms of Table I) and the
+composite state derivative ``f(x_k, u_k)`` (for ``theta_dot``).
+
+Concrete primitives are frozen pytree dataclasses (see :mod:`mpcbuilder._pytree`): numbers
+are leaves, names and dimensions are static.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from mpcbuilder._pytree import DTYPE, pytree_dataclass, static
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mpcbuilder.compose import Composite
+
+Array = jax.Array
+State = Mapping[str, Array]
+Shape = tuple[int, ...]
+
+#: Index of the acceleration and of the steering angle in the shared input ``u``.
+A, DELTA = 0, 1
+#: The shared input space of the highway primitives (house convention ``u = (a, delta)``).
+INPUTS = ("a", "delta")
+
+
+class Stage(NamedTuple):
+    """Everything a primitive may read at horizon step ``k``.
+
+    Attributes:
+      x: the composite state at step k, one array per state name.
+      u: the input ``u_k``, shape ``(n_u,)``.
+      u_prev: the input ``u_{k-1}``, shape ``(n_u,)``; at ``k = 0`` the input applied last.
+      dx: the composite state derivative ``f(x_k, u_k)``, one array per state name.
+      t: time since the start of the horizon, ``k * dt``.
+      dt: the discretisation step ``Delta tau``.
+    """
+
+    x: State
+    u: Array
+    u_prev: Array
+    dx: State
+    t: Array
+    dt: Array
+
+    def rate(self) -> Array:
+        """The input rate ``(u_k - u_{k-1}) / dt`` (Table I's ``a_dot``, ``delta_dot``)."""
+        return (self.u - self.u_prev) / self.dt
+
+
+class Primitive:
+    """Base class of every MPC primitive.
+
+    Subclasses are ``@pytree_dataclass`` classes with a static ``name`` field. They override
+    what they contribute; the defaults describe the empty primitive (no state, zero cost, no
+    constraints). Structure methods (``state_spec``, ``*_names``) must depend on static
+    fields only, because they are evaluated at composition time, outside ``jit``.
+    """
+
+    #: Names of the inputs the primitive is written for, or None if it does not care.
+    input_names: ClassVar[tuple[str, ...] | None] = None
+
+    # ----- structure (static) -------------------------------------------------------
+    def state_spec(self) -> dict[str, Shape]:
+        """The state names this primitive owns (and integrates), with their shapes."""
+        return {}
+
+    def required_states(self) -> dict[str, Shape]:
+        """State names this primitive reads but does not own, with their shapes."""
+        return {}
+
+    def inequality_names(self) -> tuple[str, ...]:
+        """One label per entry of :meth:`inequality` (used in feasibility reports)."""
+        return ()
+
+    def equality_names(self) -> tuple[str, ...]:
+        """One label per entry of :meth:`equality`."""
+        return ()
+
+    def parts(self) -> tuple[Primitive, ...]:
+        """The leaf primitives this one is made of (itself, unless composite)."""
+        return (self,)
+
+    # ----- numbers (traced) ---------------------------------------------------------
+    def initial_state(self) -> dict[str, Array]:
+        """Measured initial values of owned states that the primitive carries itself.
+
+        A surrounding vehicle knows where it is now; the ego model does not (its state
+        comes from the caller). States not returned here must be given to the OCP.
+        """
+        return {}
+
+    def initial_state_from(self, x0: Mapping[str, Array]) -> dict[str, Array]:
+        """``x(t)`` of the owned states: from ``x0`` if given there, else the primitive's own.
+
+        Raises:
+          KeyError: if an owned state is neither in ``x0`` nor carried by the primitive.
+        """
+        own = self.initial_state()
+        out = {}
+        for name in self.state_spec():
+            if name in x0:
+                out[name] = x0[name]
+            elif name in own:
+                out[name] = own[name]
+            else:
+                raise KeyError(f"initial state {name!r} of {self.name!r} missing: give it in x0")
+        return out
+
+    def dynamics(self, x: State, u: Array) -> dict[str, Array]:
+        """Continuous-time derivatives of the owned states (integrated with Euler, eq. 5)."""
+        return {}
+
+    def cost(self, s: Stage) -> Array:
+        """Stage cost ``J_k``."""
+        return jnp.zeros((), DTYPE)
+
+    def inequality(self, s: Stage) -> Array:
+        """Inequality constraints ``g_k``; feasible where every entry is ``<= 0``."""
+        return jnp.zeros((0,), DTYPE)
+
+    def equality(self, s: Stage) -> Array:
+        """Equality constraints ``h_k``; feasible where every entry is ``== 0``."""
+        return jnp.zeros((0,), DTYPE)
+
+    # ----- algebra --------------------------------------------------------------------
+    def __add__(self, other: Primitive) -> Composite:
+        """``p + q`` is the paper's ``p ⊕ q``; it only calls :func:`mpcbuilder.compose`."""
+        from mpcbuilder.compose import compose
+
+        if not isinstance(other, Primitive):
+            return NotImplemented
+        return compose(self, other)
+
+    # ----- conveniences -----------------------------------------------------------------
+    @property
+    def n_g(self) -> int:
+        return len(self.inequality_names())
+
+    @property
+    def n_h(self) -> int:
+        return len(self.equality_names())
+
+    def state_dim(self) -> int:
+        """Total number of scalar state entries owned (``dim X``)."""
+        size = 0
+        for shape in self.state_spec().values():
+            n = 1
+            for d in shape:
+                n *= d
+            size += n
+        return size
+
+
+@pytree_dataclass
+class Empty(Primitive):
+    """The empty primitive: no state, zero cost, no constraints; the identity of ⊕."""
+
+    name: str = static("empty")

@@ -1,0 +1,63 @@
+"""Ego dynamics: the kinematic bicycle model (Table I, KBM)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
+from mpcbuilder.primitive import DELTA, INPUTS, Array, Primitive, Shape, State
+
+#: Vehicle length of highway-env's ``Vehicle`` [m]; its axles sit at +-LENGTH/2.
+HIGHWAY_ENV_LENGTH = 5.0
+
+
+@pytree_dataclass
+class KinematicBicycle(Primitive):
+    """Slip-angle kinematic bicycle, ``X_ego = (x, y, theta, v)``, ``u = (a, delta)``.
+
+    .. math::
+        \\beta = \\arctan(\\tfrac{l_r}{l_f + l_r} \\tan\\delta),\\quad
+        \\dot x = v\\cos(\\theta+\\beta),\\ \\dot y = v\\sin(\\theta+\\beta),\\
+        \\dot\\theta = v\\sin\\beta / l_r,\\ \\dot v = a.
+
+    With the defaults ``l_f = l_r = 2.5`` m this is exactly highway-env's ``Vehicle``
+    (length 5 m, ``beta = arctan(tan(delta) / 2)``), so one Euler step with
+    ``dt = 0.05`` equals one simulator step at 20 Hz. ``delta`` is the front-wheel angle.
+
+    No cost and no constraints (Table I). The model avoids ``tan`` and ``arctan``:
+    ``cos(beta) = 1 / sqrt(1 + t^2)``, ``sin(beta) = t cos(beta)`` with
+    ``t = l_r / (l_f + l_r) * sin(delta) / cos(delta)``, which is algebraically identical
+    and cheaper on XLA:CPU.
+
+    Attributes:
+      l_f: distance from the centre of mass to the front axle [m], default 2.5.
+      l_r: distance from the centre of mass to the rear axle [m], default 2.5.
+      name: label used in reports, default ``"ego"``.
+    """
+
+    l_f: Array = 2.5
+    l_r: Array = 2.5
+    name: str = static("ego")
+
+    input_names = INPUTS
+
+    def __post_init__(self) -> None:
+        convert_fields(self, floats=("l_f", "l_r"))
+
+    def state_spec(self) -> dict[str, Shape]:
+        return {"x": (), "y": (), "theta": (), "v": ()}
+
+    def dynamics(self, x: State, u: Array) -> dict[str, Array]:
+        delta = u[DELTA]
+        t = (self.l_r / (self.l_f + self.l_r)) * jnp.sin(delta) / jnp.cos(delta)
+        cos_b = jax.lax.rsqrt(1.0 + t * t)
+        sin_b = t * cos_b
+        c, s = jnp.cos(x["theta"]), jnp.sin(x["theta"])
+        v = x["v"]
+        return {
+            "x": v * (c * cos_b - s * sin_b),
+            "y": v * (s * cos_b + c * sin_b),
+            "theta": v * sin_b / self.l_r,
+            "v": u[0],
+        }

@@ -1,0 +1,125 @@
+"""Longitudinal task primitives: constant speed (CS) and adaptive cruise control (ACC)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from mpcbuilder._pytree import check_shape, convert_fields, pytree_dataclass, static
+from mpcbuilder.primitive import A, Array, Primitive, Shape, Stage
+
+#: Default weights ``Q = (speed or gap error, a, a_dot)`` of CS and ACC.
+LONGITUDINAL_WEIGHTS = (1.0, 0.1, 0.01)
+#: Acceleration bounds of the tasks [m/s^2]: full braking allowed (= the actuator's -5),
+#: at most 3 m/s^2 of throttle for comfort.
+A_MIN, A_MAX = -5.0, 3.0
+
+
+def _accel_terms(s: Stage) -> tuple[Array, Array]:
+    a = s.u[A]
+    return a**2, ((s.u[A] - s.u_prev[A]) / s.dt) ** 2
+
+
+@pytree_dataclass
+class ConstantSpeed(Primitive):
+    """Constant speed (Table I, CS): track ``v_ref`` within acceleration bounds.
+
+    ``J = Q . (||v - v_ref||^2, ||a||^2, ||a_dot||^2)``, ``g = [a_min - a, a - a_max]``,
+    with ``a_dot = (a_k - a_{k-1}) / dt``.
+
+    Attributes:
+      v_ref: reference speed [m/s], default 25 (highway-env's ego start speed).
+      weights: ``Q``, default ``(1, 0.1, 0.01)``.
+      a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
+    """
+
+    v_ref: Array = 25.0
+    weights: Array = LONGITUDINAL_WEIGHTS
+    a_min: Array = A_MIN
+    a_max: Array = A_MAX
+    name: str = static("constant_speed")
+
+    def __post_init__(self) -> None:
+        convert_fields(self, ("v_ref", "weights", "a_min", "a_max"))
+        check_shape(type(self).__name__, "weights", self.weights, (3,))
+
+    def required_states(self) -> dict[str, Shape]:
+        return {"v": ()}
+
+    def inequality_names(self) -> tuple[str, ...]:
+        return ("a_min", "a_max")
+
+    def cost(self, s: Stage) -> Array:
+        a2, a_rate2 = _accel_terms(s)
+        q = self.weights
+        return q[0] * (s.x["v"] - self.v_ref) ** 2 + q[1] * a2 + q[2] * a_rate2
+
+    def inequality(self, s: Stage) -> Array:
+        a = s.u[A]
+        return jnp.stack([self.a_min - a, a - self.a_max])
+
+
+@pytree_dataclass
+class AdaptiveCruise(Primitive):
+    """Adaptive cruise control (Table I, ACC): keep ``d_acc`` behind the leader.
+
+    The leader is predicted at constant speed, ``x_pv(t) = x_lead + v_lead * t``.
+    ``J = Q . (||(x_pv - x) - d_acc||^2, ||a||^2, ||a_dot||^2)``: Table I writes
+    ``||x - x_pv - d_acc||``, whose sign only works for a leader behind; the gap to a
+    leader ahead is ``x_pv - x``, which is what is tracked here.
+    ``g = [a_min - a, a - a_max, d_safe(v) - (x_pv - x)]`` with
+    ``d_safe(v) = d_safe_acc + max(0, v - v_lead)^2 / (2 * brake_decel)``. With the default
+    ``brake_decel = inf`` the margin vanishes and this is Table I's constraint exactly;
+    a finite ``brake_decel`` (the highway loop uses 4 m/s^2) grows the distance with the
+    closing speed, because a 1 s horizon cannot see the braking distance by itself
+    (``../shared/notes/closed_loop_findings.md``).
+
+    Attributes:
+      x_lead, v_lead: leader position [m] and speed [m/s] now.
+      d_acc: target centre-to-centre gap [m], default 20.
+      d_safe_acc: minimum centre-to-centre gap [m], default 10 (a 5 m bumper gap).
+      brake_decel: braking deceleration used for the closing-speed margin [m/s^2],
+        default inf (no margin, the paper's form).
+      weights: ``Q``, default ``(1, 0.1, 0.01)``.
+      a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
+    """
+
+    x_lead: Array = 0.0
+    v_lead: Array = 0.0
+    d_acc: Array = 20.0
+    d_safe_acc: Array = 10.0
+    brake_decel: Array = float("inf")
+    weights: Array = LONGITUDINAL_WEIGHTS
+    a_min: Array = A_MIN
+    a_max: Array = A_MAX
+    name: str = static("adaptive_cruise")
+
+    def __post_init__(self) -> None:
+        convert_fields(
+            self,
+            ("x_lead", "v_lead", "d_acc", "d_safe_acc", "brake_decel", "weights",
+             "a_min", "a_max"),
+        )
+        check_shape(type(self).__name__, "weights", self.weights, (3,))
+
+    def required_states(self) -> dict[str, Shape]:
+        return {"x": (), "v": ()}
+
+    def inequality_names(self) -> tuple[str, ...]:
+        return ("a_min", "a_max", "d_safe")
+
+    def gap(self, s: Stage) -> Array:
+        """Centre-to-centre distance to the predicted leader at this step."""
+        return self.x_lead + self.v_lead * s.t - s.x["x"]
+
+    def safe_distance(self, s: Stage) -> Array:
+        closing = jnp.maximum(0.0, s.x["v"] - self.v_lead)
+        return self.d_safe_acc + closing**2 / (2.0 * self.brake_decel)
+
+    def cost(self, s: Stage) -> Array:
+        a2, a_rate2 = _accel_terms(s)
+        q = self.weights
+        return q[0] * (self.gap(s) - self.d_acc) ** 2 + q[1] * a2 + q[2] * a_rate2
+
+    def inequality(self, s: Stage) -> Array:
+        a = s.u[A]
+        return jnp.stack([self.a_min - a, a - self.a_max, self.safe_distance(s) - self.gap(s)])

@@ -1,0 +1,105 @@
+"""The safety primitive for surrounding vehicles (Table I, PV), in fixed slots."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax.numpy as jnp
+
+from mpcbuilder._pytree import DTYPE, check_shape, convert_fields, pytree_dataclass, static
+from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
+
+#: Longitudinal and lateral semi-axes of the default keep-out ellipse [m].
+ELLIPSE_AXES = (8.0, 3.0)
+
+
+@pytree_dataclass
+class SurroundingVehicles(Primitive):
+    """``n_slots`` parallel-vehicle safety primitives (Table I, PV) with an activity mask.
+
+    Each slot owns ``X_pv = (x_pv, y_pv, vx_pv, vy_pv)`` with the constant-velocity model
+    ``f_pv`` and contributes one inequality. Traffic changes every step; the structure
+    must not, so the number of slots is static and empty slots are masked (an inactive
+    slot reports ``g = -1``, always satisfied, and its state still moves but is ignored).
+
+    Two shapes of the keep-out region (static ``shape``):
+
+    * ``"euclidean"``: Table I exactly, ``g = d_safe - sqrt(dx^2 + dy^2)``. With 5 m x 2 m
+      cars and 4 m lanes there is no good radius: collision-free needs ``d_safe > 5.4`` m,
+      driving beside a car in the next lane (4 m apart) needs ``d_safe < 4`` m.
+    * ``"ellipse"`` (default, used by the highway loop):
+      ``g = a * (1 - sqrt((dx / a)^2 + (dy / b)^2))`` with semi-axes ``(a, b) = (8, 3)`` m,
+      centre to centre. It covers the collision rectangle (|dx| < 5, |dy| < 2) and allows a
+      car alongside at 4 m; ``g`` is in metres of longitudinal intrusion on the centre line.
+
+    State names are prefixed with ``name`` (``pv_x``, ``pv_y``, ``pv_vx``, ``pv_vy``),
+    so two groups with different names can be composed.
+
+    Attributes:
+      x, y, vx, vy: the vehicles' current positions [m] and velocities [m/s], ``(n_slots,)``.
+      active: which slots hold a vehicle, ``(n_slots,)`` bool.
+      d_safe: radius of the Euclidean form [m], default 6.
+      axes: semi-axes of the ellipse form [m], default ``(8, 3)``.
+      n_slots: number of slots (static), default 6 (the paper's maximum).
+      shape: ``"ellipse"`` or ``"euclidean"`` (static).
+    """
+
+    x: Array | None = None
+    y: Array | None = None
+    vx: Array | None = None
+    vy: Array | None = None
+    active: Array | None = None
+    d_safe: Array = 6.0
+    axes: Array = ELLIPSE_AXES
+    n_slots: int = static(6)
+    shape: Literal["ellipse", "euclidean"] = static("ellipse")
+    name: str = static("pv")
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("ellipse", "euclidean"):
+            raise ValueError(f"shape must be 'ellipse' or 'euclidean', got {self.shape!r}")
+        for f in ("x", "y", "vx", "vy"):
+            if getattr(self, f) is None:
+                object.__setattr__(self, f, jnp.zeros((self.n_slots,), DTYPE))
+        if self.active is None:
+            object.__setattr__(self, "active", jnp.zeros((self.n_slots,), bool))
+        convert_fields(self, ("x", "y", "vx", "vy", "d_safe", "axes"), bools=("active",))
+        cls = type(self).__name__
+        for f in ("x", "y", "vx", "vy", "active"):
+            check_shape(cls, f, getattr(self, f), (self.n_slots,))
+        check_shape(cls, "axes", self.axes, (2,))
+
+    def _names(self) -> tuple[str, str, str, str]:
+        n = self.name
+        return (f"{n}_x", f"{n}_y", f"{n}_vx", f"{n}_vy")
+
+    def state_spec(self) -> dict[str, Shape]:
+        return {k: (self.n_slots,) for k in self._names()}
+
+    def required_states(self) -> dict[str, Shape]:
+        return {"x": (), "y": ()}
+
+    def inequality_names(self) -> tuple[str, ...]:
+        return tuple(f"slot[{i}]" for i in range(self.n_slots))
+
+    def initial_state(self) -> dict[str, Array]:
+        return dict(zip(self._names(), (self.x, self.y, self.vx, self.vy)))
+
+    def dynamics(self, x: State, u: Array) -> dict[str, Array]:
+        kx, ky, kvx, kvy = self._names()
+        zeros = jnp.zeros_like(x[kvx])
+        return {kx: x[kvx], ky: x[kvy], kvx: zeros, kvy: zeros}
+
+    def distance_margin(self, s: Stage) -> Array:
+        """Per-slot ``g`` before masking (positive inside the keep-out region)."""
+        kx, ky, _, _ = self._names()
+        dx = s.x["x"] - s.x[kx]
+        dy = s.x["y"] - s.x[ky]
+        if self.shape == "euclidean":
+            return self.d_safe - jnp.sqrt(dx * dx + dy * dy + 1e-12)
+        a, b = self.axes[0], self.axes[1]
+        r = jnp.sqrt((dx / a) ** 2 + (dy / b) ** 2 + 1e-12)
+        return a * (1.0 - r)
+
+    def inequality(self, s: Stage) -> Array:
+        return jnp.where(self.active, self.distance_margin(s), -1.0)

@@ -1,0 +1,82 @@
+"""What the controller and the planner observe: the ego, the lanes and the other vehicles.
+
+Plain NumPy on the host: an :class:`Observation` is made once per control step by an
+environment adapter (e.g. :mod:`mpcbuilder.envs.highway`) and turned into primitive
+numbers by the Primitive Assigner. Coordinates follow highway-env: x forward, y to the
+right (towards higher lane indices), heading positive to the right, SI units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+#: Length and width of highway-env's vehicles [m].
+VEHICLE_LENGTH, VEHICLE_WIDTH = 5.0, 2.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    """One snapshot of the scene.
+
+    Attributes:
+      time: simulation time [s].
+      ego: ``(x, y, theta, v)`` of the ego vehicle.
+      vehicles: ``(M, 4)`` array of ``(x, y, vx, vy)`` for the M other vehicles perceived
+        (M varies from step to step).
+      lane_centers: y of each lane centre [m], lane 0 first (the leftmost).
+      lane_width: lane width [m].
+      image: optional bird's-eye-view RGB frame ``(H, W, 3)`` uint8 for a vision planner.
+    """
+
+    time: float
+    ego: np.ndarray
+    vehicles: np.ndarray
+    lane_centers: np.ndarray
+    lane_width: float = 4.0
+    image: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        ego = np.asarray(self.ego, dtype=np.float64).reshape(-1)
+        if ego.shape != (4,):
+            raise ValueError(f"ego must be (x, y, theta, v), got shape {ego.shape}")
+        veh = np.asarray(self.vehicles, dtype=np.float64).reshape(-1, 4)
+        lanes = np.asarray(self.lane_centers, dtype=np.float64).reshape(-1)
+        if lanes.size == 0:
+            raise ValueError("an observation needs at least one lane")
+        object.__setattr__(self, "ego", ego)
+        object.__setattr__(self, "vehicles", veh)
+        object.__setattr__(self, "lane_centers", lanes)
+
+    @property
+    def n_lanes(self) -> int:
+        return int(self.lane_centers.size)
+
+    def lane_of(self, y: float | np.ndarray) -> np.ndarray | int:
+        """Index of the closest lane centre for one or many y values."""
+        idx = np.argmin(np.abs(np.asarray(y)[..., None] - self.lane_centers), axis=-1)
+        return int(idx) if np.ndim(idx) == 0 else idx
+
+    @property
+    def ego_lane(self) -> int:
+        """The lane whose centre is closest to the ego (not the builder's target lane)."""
+        return int(self.lane_of(self.ego[1]))
+
+    def vehicles_in_lane(self, lane: int) -> np.ndarray:
+        """Rows of :attr:`vehicles` whose closest lane is ``lane``."""
+        if len(self.vehicles) == 0:
+            return self.vehicles
+        return self.vehicles[self.lane_of(self.vehicles[:, 1]) == lane]
+
+    def leader(self, lane: int) -> np.ndarray | None:
+        """The nearest vehicle ahead of the ego's centre in ``lane`` (``(x, y, vx, vy)``)."""
+        v = self.vehicles_in_lane(lane)
+        ahead = v[v[:, 0] > self.ego[0]]
+        return None if len(ahead) == 0 else ahead[np.argmin(ahead[:, 0])]
+
+    def follower(self, lane: int) -> np.ndarray | None:
+        """The nearest vehicle behind (or level with) the ego's centre in ``lane``."""
+        v = self.vehicles_in_lane(lane)
+        behind = v[v[:, 0] <= self.ego[0]]
+        return None if len(behind) == 0 else behind[np.argmax(behind[:, 0])]

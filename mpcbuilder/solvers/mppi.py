@@ -1,0 +1,201 @@
+"""Model Predictive Path Integral control (Williams et al. 2018), jit-compiled per structure.
+
+One step: shift the previous nominal input sequence (warm start), draw ``K`` Gaussian
+perturbations, clip the perturbed sequences to U, roll every sample out through the OCP
+(``vmap`` over samples, ``lax.scan`` over the horizon), score it with the MPPI cost
+``Σ_k C_k`` (:meth:`mpcbuilder.OCP.mppi_cost`), and average the samples with weights
+``exp(-(S - min S) / λ)``. Subtracting the minimum keeps the weights finite even when
+every sample is infeasible (all costs ≥ μ): the best sample always has weight 1.
+
+Defaults are the paper's (Section V-A): noise variances 2.0 for ``a`` and 0.01 for
+``delta`` (standard deviations √2 and 0.1), μ = 100 in the :class:`Penalty`; the
+temperature λ = 10 is what worked with stage costs of order 10-100
+(``../shared/notes/closed_loop_findings.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from mpcbuilder._pytree import DTYPE, as_float, convert_fields, pytree_dataclass, static
+from mpcbuilder.jit_cache import StructureCache
+from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
+from mpcbuilder.primitive import Array
+
+#: Paper's sampling standard deviations for (a, delta): sqrt of the variances 2.0, 0.01.
+NOISE_STD = (math.sqrt(2.0), 0.1)
+_HUGE = 3.0e38  # stands in for non-finite sample costs so weights stay finite
+
+
+@pytree_dataclass
+class MPPIParams:
+    """MPPI's numbers (traced) and its sample count (static).
+
+    Attributes:
+      temperature: λ, default 10.
+      noise_std: per-input standard deviation of the perturbations, default (√2, 0.1).
+      penalty: how constraints enter the sample cost, default ``Penalty()`` (μ = 100).
+      num_samples: K (static), default 1024.
+      include_nominal: make sample 0 the unperturbed nominal sequence (static), default
+        True, so the update can never be worse than keeping the warm start.
+    """
+
+    temperature: Array = 10.0
+    noise_std: Array = NOISE_STD
+    penalty: Penalty = None  # type: ignore[assignment]  # Penalty() by default
+    num_samples: int = static(1024)
+    include_nominal: bool = static(True)
+
+    def __post_init__(self) -> None:
+        if self.penalty is None:
+            object.__setattr__(self, "penalty", Penalty())
+        convert_fields(self, ("temperature", "noise_std"))
+        if isinstance(self.num_samples, int) and self.num_samples < 1:
+            raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
+
+
+class MPPIState(NamedTuple):
+    """Solver state carried between control steps.
+
+    Attributes:
+      nominal: the last optimal input sequence ``û(· | t-1)``, shape ``(N, n_u)``.
+      u_prev: the input applied last, ``(n_u,)`` (for rate terms at ``k = 0``).
+      key: PRNG key, split inside the jitted step.
+      step: number of steps taken.
+    """
+
+    nominal: Array
+    u_prev: Array
+    key: Array
+    step: Array
+
+
+class MPPIResult(NamedTuple):
+    """What one MPPI step returns.
+
+    Attributes:
+      u: the input to apply now, ``û(0 | t)``.
+      nominal: the new optimal sequence ``û(· | t)``.
+      trajectory: the predicted rollout of ``nominal`` (states, costs, g, h).
+      cost: ``Σ_k C_k`` of ``nominal``.
+      min_cost, mean_cost: over the K samples.
+      ess: effective sample size ``1 / Σ w²`` (1 = all weight on one sample).
+    """
+
+    u: Array
+    nominal: Array
+    trajectory: Trajectory
+    cost: Array
+    min_cost: Array
+    mean_cost: Array
+    ess: Array
+
+
+def mppi_step(
+    params: MPPIParams, ocp: OCP, state: MPPIState, x0: Mapping[str, Any]
+) -> tuple[MPPIResult, MPPIState]:
+    """One MPPI iteration (pure; :class:`MPPI` jit-compiles it per structure)."""
+    key, sub = jax.random.split(state.key)
+    nominal = shift(state.nominal)
+    n, m = nominal.shape
+    eps = jax.random.normal(sub, (params.num_samples, n, m), DTYPE) * params.noise_std
+    if params.include_nominal:
+        eps = eps.at[0].set(0.0)
+    samples = ocp.clip(nominal[None] + eps)
+    x0 = ocp.initial_state(x0)
+
+    def sample_cost(us: Array) -> Array:
+        return ocp.mppi_cost(x0, us, state.u_prev, params.penalty)
+
+    costs = jax.vmap(sample_cost)(samples)
+    costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
+    best = jnp.min(costs)
+    w = jnp.exp(-(costs - best) / params.temperature)
+    w = w / jnp.sum(w)
+    new = jnp.tensordot(w, samples, axes=1)
+    traj = ocp.rollout(x0, new, state.u_prev)
+    result = MPPIResult(
+        u=new[0],
+        nominal=new,
+        trajectory=traj,
+        cost=sample_cost(new),
+        min_cost=best,
+        mean_cost=jnp.mean(costs),
+        ess=1.0 / jnp.sum(w * w),
+    )
+    return result, MPPIState(new, new[0], key, state.step + 1)
+
+
+class MPPI:
+    """The MPPI solver: holds its parameters and a bounded cache of compiled steps.
+
+    Args:
+      num_samples: K.
+      temperature: λ.
+      noise_std: perturbation standard deviation per input.
+      penalty: constraint penalty (default: the paper's indicator with μ = 100).
+      include_nominal: keep the unperturbed warm start as sample 0.
+      cache_size: how many OCP structures to keep compiled.
+
+    Example:
+      >>> from mpcbuilder import OCP
+      >>> from mpcbuilder.primitives import KinematicBicycle, LaneKeep, ConstantSpeed
+      >>> ocp = OCP(KinematicBicycle() + LaneKeep() + ConstantSpeed(v_ref=20.0))
+      >>> solver = MPPI(num_samples=256)
+      >>> state = solver.init(ocp)
+      >>> result, state = solver.step(ocp, state, {"x": 0., "y": 0.5, "theta": 0., "v": 25.})
+      >>> result.u.shape
+      (2,)
+    """
+
+    def __init__(
+        self,
+        num_samples: int = 1024,
+        temperature: float = 10.0,
+        noise_std: tuple[float, ...] = NOISE_STD,
+        penalty: Penalty | None = None,
+        include_nominal: bool = True,
+        cache_size: int = 32,
+    ):
+        self.params = MPPIParams(
+            temperature=temperature,
+            noise_std=noise_std,
+            penalty=penalty if penalty is not None else Penalty(),
+            num_samples=num_samples,
+            include_nominal=include_nominal,
+        )
+        self._step = StructureCache(mppi_step, maxsize=cache_size, name="mppi_step")
+
+    @property
+    def compilations(self) -> int:
+        """How many times a step has been compiled (one per new structure)."""
+        return self._step.compilations
+
+    def init(self, ocp: OCP, key: int | Array = 0, u_prev: Array | None = None) -> MPPIState:
+        """A zero nominal sequence for ``ocp``'s horizon and input size."""
+        if isinstance(key, int):
+            key = jax.random.key(key)
+        n_u = ocp.n_u
+        nominal = jnp.zeros((ocp.horizon, n_u), DTYPE)
+        u_prev = jnp.zeros((n_u,), DTYPE) if u_prev is None else as_float(u_prev)
+        return MPPIState(nominal, u_prev, key, jnp.zeros((), jnp.int32))
+
+    def step(
+        self,
+        ocp: OCP,
+        state: MPPIState,
+        x0: Mapping[str, Any],
+        params: MPPIParams | None = None,
+    ) -> tuple[MPPIResult, MPPIState]:
+        """Solve ``ocp`` from ``x0`` once; returns the result and the next state.
+
+        A change of any number (``x0``, references, vehicle states, weights, λ) reuses the
+        compiled step; a new structure compiles once.
+        """
+        x0 = {k: as_float(v) for k, v in x0.items()}
+        return self._step(self.params if params is None else params, ocp, state, x0)

@@ -1,0 +1,46 @@
+"""The task-planner interface: an observation and feedback in, a command out.
+
+Every planner (the offline emulation, the OpenAI-compatible LVLM client, a replayed
+recording, a user's own) implements :class:`Planner`. The control loop calls
+``plan(observation, feedback)`` once per planning step; ``feedback`` is MPC Builder's
+:class:`mpcbuilder.report.Feedback` about the previous command (None at the first step
+and for methods without feedback).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Protocol, runtime_checkable
+
+from mpcbuilder.commands import Command
+from mpcbuilder.report import Feedback
+from mpcbuilder.scene import Observation
+
+
+@dataclasses.dataclass(frozen=True)
+class Decision:
+    """A planner's answer.
+
+    Attributes:
+      command: the task command.
+      rationale: the planner's reasoning (free text), empty if none.
+      fallback: True when the planner could not decide (timeout, bad output, ...) and
+        returned "keep the current task"; ``rationale`` then says why.
+      info: accounting (latency, tokens, retries, ...), planner-specific.
+    """
+
+    command: Command
+    rationale: str = ""
+    fallback: bool = False
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """What the control loop needs from a task planner."""
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode (clear memory, reseed randomness)."""
+
+    def plan(self, observation: Observation, feedback: Feedback | None) -> Decision:
+        """Decide the next task command."""
