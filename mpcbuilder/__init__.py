@@ -15,6 +15,7 @@ from mpcbuilder.primitive import Empty, Primitive, Stage
 from mpcbuilder.report import Feedback, SwitchStatus, Violation
 from mpcbuilder.scene import Observation
 from mpcbuilder.solvers.mppi import MPPI, MPPIParams, MPPIResult, MPPIState
+from mpcbuilder.solvers.shooting import Shooting, ShootingParams, ShootingResult, ShootingState
 
 __all__ = [
     "MPPI",
@@ -32,6 +33,10 @@ __all__ = [
     "Observation",
     "Penalty",
     "Primitive",
+    "Shooting",
+    "ShootingParams",
+    "ShootingResult",
+    "ShootingState",
     "Stage",
     "StructureCache",
     "SwitchStatus",

@@ -31,7 +31,7 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
 
 
 def as_float(value: Any) -> Any:
-    """Convert a Python number / sequence / NumPy array to a strongly typed float32 array.
+    """Convert a Python number / sequence / NumPy array to a float32 NumPy array.
 
     Anything else (a jax Array, a tracer, or the placeholder objects JAX passes when it
     unflattens a treedef) is returned unchanged, so this is safe inside ``__post_init__``.
@@ -40,7 +40,9 @@ def as_float(value: Any) -> Any:
     would otherwise recompile.
     """
     if isinstance(value, (bool, int, float, np.ndarray, np.number, list, tuple)):
-        return jnp.asarray(value, dtype=DTYPE)
+        # Host NumPy, not a device array: building primitives every control step must be
+        # cheap (np.asarray is ~1 us, jnp.asarray ~10 us); jit transfers it at dispatch.
+        return np.asarray(value, dtype=np.float32)
     if isinstance(value, jax.Array) and not isinstance(value, jax.core.Tracer):
         if value.dtype != DTYPE or getattr(value, "weak_type", False):
             return jnp.asarray(value, dtype=DTYPE)
@@ -50,7 +52,7 @@ def as_float(value: Any) -> Any:
 def as_bool(value: Any) -> Any:
     """Like :func:`as_float` for boolean masks."""
     if isinstance(value, (bool, np.ndarray, np.bool_, list, tuple)):
-        return jnp.asarray(value, dtype=bool)
+        return np.asarray(value, dtype=bool)
     return value
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import enum
 
 
-class Command(str, enum.Enum):
+class Command(enum.StrEnum):
     """A task command. MPC methods use LANE_LEFT / IDLE / LANE_RIGHT; the PID baseline
     (highway-env's DiscreteMetaAction) also uses FASTER / SLOWER."""
 
@@ -30,7 +30,8 @@ class Command(str, enum.Enum):
         try:
             return cls(text.strip().upper())
         except ValueError:
-            raise ValueError(f"unknown command {text!r}; expected one of {[c.value for c in cls]}") from None
+            names = [c.value for c in cls]
+            raise ValueError(f"unknown command {text!r}; expected one of {names}") from None
 
 
 #: The command set of the MPC methods (paper eq. 12).

@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
-from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
 from mpcbuilder.ocp import OCP
+from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
 
 PREV, TARGET = "A/", "B/"
 
@@ -37,14 +37,14 @@ class Intermediate(Primitive):
     Attributes:
       prev, target: the primitives of ``O_A = O_prev`` and ``O_B = O_target``.
       rho_g, rho_h: penalty coefficients on the target's inequality / equality
-        constraints, default 100 and 100.
+        constraints, default 1 and 1.
       include_target_cost: also add ``J_B`` (static), default False.
     """
 
     prev: Primitive
     target: Primitive
-    rho_g: Array = 100.0
-    rho_h: Array = 100.0
+    rho_g: Array = 1.0
+    rho_h: Array = 1.0
     include_target_cost: bool = static(False)
     name: str = static("iocp")
 
@@ -118,8 +118,8 @@ class Intermediate(Primitive):
 def iocp(
     prev: OCP,
     target: OCP,
-    rho_g: float | Array = 100.0,
-    rho_h: float | Array = 100.0,
+    rho_g: float | Array = 1.0,
+    rho_h: float | Array = 1.0,
     include_target_cost: bool = False,
 ) -> OCP:
     """Build ``iOCP(O_prev, O_target)`` (Algorithm 1).
@@ -127,7 +127,9 @@ def iocp(
     Args:
       prev: the OCP being executed (``O_A``); its constraints are kept.
       target: the OCP commanded (``O_B``); its constraints become penalties.
-      rho_g, rho_h: penalty coefficients ``ρ_g`` and ``ρ_h``.
+      rho_g, rho_h: penalty coefficients ``ρ_g`` and ``ρ_h``, default 1. A gap violated
+        by 5 m then costs 25 per stage: enough to order MPPI's samples (temperature 10)
+        without making one sample take all the weight, which ρ = 100 did.
       include_target_cost: add ``J_B`` to the cost, as the paper's prose does. The default
         (False) is Algorithm 1: for a lane change the lateral costs of LK and LC have their
         minimum between the two lanes, so ``J_A + J_B`` would make the car straddle the

@@ -21,7 +21,14 @@ from typing import Any, Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mpcbuilder._pytree import DTYPE, as_float, check_shape, convert_fields, pytree_dataclass, static
+from mpcbuilder._pytree import (
+    DTYPE,
+    as_float,
+    check_shape,
+    convert_fields,
+    pytree_dataclass,
+    static,
+)
 from mpcbuilder.compose import CompositionError, compose
 from mpcbuilder.primitive import Array, Primitive, Stage
 
@@ -155,9 +162,13 @@ class OCP:
         model; the rest must be in ``x0``. Entries of ``x0`` the OCP does not own are
         ignored, so one physical state dict serves every OCP (and the iOCP duplicates it).
         """
-        values = self.model.initial_state_from(x0)
+        spec = self.state_spec()
+        if all(name in x0 for name in spec):
+            values = x0  # already a full state of this OCP (e.g. resolved once by a solver)
+        else:
+            values = self.model.initial_state_from(x0)
         out = {}
-        for name, shape in self.state_spec().items():
+        for name, shape in spec.items():
             out[name] = jnp.broadcast_to(jnp.asarray(as_float(values[name]), DTYPE), shape)
         return out
 

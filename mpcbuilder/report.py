@@ -34,7 +34,7 @@ class Violation:
         )
 
 
-class SwitchStatus(str, enum.Enum):
+class SwitchStatus(enum.StrEnum):
     """Outcome of the MPC Switcher for the commanded task (Algorithm 2)."""
 
     FEASIBLE = "feasible"  # the target OCP passed the check and is being solved

@@ -7,8 +7,10 @@ import jax.numpy as jnp
 from mpcbuilder._pytree import check_shape, convert_fields, pytree_dataclass, static
 from mpcbuilder.primitive import A, Array, Primitive, Shape, Stage
 
-#: Default weights ``Q = (speed or gap error, a, a_dot)`` of CS and ACC.
-LONGITUDINAL_WEIGHTS = (1.0, 0.1, 0.01)
+#: Default weights ``Q = (speed or gap error, a, a_dot)`` of CS and ACC. The jerk weight
+#: is small because MPPI's white acceleration noise (variance 2.0) has rates of ~40 m/s^3:
+#: a larger weight makes the jerk term dominate every sample's cost and the weights degenerate.
+LONGITUDINAL_WEIGHTS = (0.5, 0.05, 5e-4)
 #: Acceleration bounds of the tasks [m/s^2]: full braking allowed (= the actuator's -5),
 #: at most 3 m/s^2 of throttle for comfort.
 A_MIN, A_MAX = -5.0, 3.0
@@ -28,7 +30,7 @@ class ConstantSpeed(Primitive):
 
     Attributes:
       v_ref: reference speed [m/s], default 25 (highway-env's ego start speed).
-      weights: ``Q``, default ``(1, 0.1, 0.01)``.
+      weights: ``Q``, default ``(0.5, 0.05, 5e-4)``.
       a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
     """
 
@@ -63,7 +65,9 @@ class AdaptiveCruise(Primitive):
     """Adaptive cruise control (Table I, ACC): keep ``d_acc`` behind the leader.
 
     The leader is predicted at constant speed, ``x_pv(t) = x_lead + v_lead * t``.
-    ``J = Q . (||(x_pv - x) - d_acc||^2, ||a||^2, ||a_dot||^2)``: Table I writes
+    ``J = Q . (||(x_pv - x) - d_ref||^2, ||a||^2, ||a_dot||^2)`` with the target gap
+    ``d_ref = d_acc + time_gap * v`` (Table I: ``time_gap = 0``, a constant ``d_acc``; a
+    constant 20 m at 25 m/s is a 0.6 s time gap, so the highway loop adds one): Table I writes
     ``||x - x_pv - d_acc||``, whose sign only works for a leader behind; the gap to a
     leader ahead is ``x_pv - x``, which is what is tracked here.
     ``g = [a_min - a, a - a_max, d_safe(v) - (x_pv - x)]`` with
@@ -75,17 +79,19 @@ class AdaptiveCruise(Primitive):
 
     Attributes:
       x_lead, v_lead: leader position [m] and speed [m/s] now.
-      d_acc: target centre-to-centre gap [m], default 20.
+      d_acc: target centre-to-centre gap at standstill [m], default 20.
+      time_gap: extra target gap per unit of ego speed [s], default 0 (Table I).
       d_safe_acc: minimum centre-to-centre gap [m], default 10 (a 5 m bumper gap).
       brake_decel: braking deceleration used for the closing-speed margin [m/s^2],
         default inf (no margin, the paper's form).
-      weights: ``Q``, default ``(1, 0.1, 0.01)``.
+      weights: ``Q``, default ``(0.5, 0.05, 5e-4)``.
       a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
     """
 
     x_lead: Array = 0.0
     v_lead: Array = 0.0
     d_acc: Array = 20.0
+    time_gap: Array = 0.0
     d_safe_acc: Array = 10.0
     brake_decel: Array = float("inf")
     weights: Array = LONGITUDINAL_WEIGHTS
@@ -96,7 +102,7 @@ class AdaptiveCruise(Primitive):
     def __post_init__(self) -> None:
         convert_fields(
             self,
-            ("x_lead", "v_lead", "d_acc", "d_safe_acc", "brake_decel", "weights",
+            ("x_lead", "v_lead", "d_acc", "time_gap", "d_safe_acc", "brake_decel", "weights",
              "a_min", "a_max"),
         )
         check_shape(type(self).__name__, "weights", self.weights, (3,))
@@ -118,7 +124,8 @@ class AdaptiveCruise(Primitive):
     def cost(self, s: Stage) -> Array:
         a2, a_rate2 = _accel_terms(s)
         q = self.weights
-        return q[0] * (self.gap(s) - self.d_acc) ** 2 + q[1] * a2 + q[2] * a_rate2
+        d_ref = self.d_acc + self.time_gap * s.x["v"]
+        return q[0] * (self.gap(s) - d_ref) ** 2 + q[1] * a2 + q[2] * a_rate2
 
     def inequality(self, s: Stage) -> Array:
         a = s.u[A]

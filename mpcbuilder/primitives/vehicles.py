@@ -5,8 +5,9 @@ from __future__ import annotations
 from typing import Literal
 
 import jax.numpy as jnp
+import numpy as np
 
-from mpcbuilder._pytree import DTYPE, check_shape, convert_fields, pytree_dataclass, static
+from mpcbuilder._pytree import check_shape, convert_fields, pytree_dataclass, static
 from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
 
 #: Longitudinal and lateral semi-axes of the default keep-out ellipse [m].
@@ -60,9 +61,9 @@ class SurroundingVehicles(Primitive):
             raise ValueError(f"shape must be 'ellipse' or 'euclidean', got {self.shape!r}")
         for f in ("x", "y", "vx", "vy"):
             if getattr(self, f) is None:
-                object.__setattr__(self, f, jnp.zeros((self.n_slots,), DTYPE))
+                object.__setattr__(self, f, np.zeros((self.n_slots,), np.float32))
         if self.active is None:
-            object.__setattr__(self, "active", jnp.zeros((self.n_slots,), bool))
+            object.__setattr__(self, "active", np.zeros((self.n_slots,), bool))
         convert_fields(self, ("x", "y", "vx", "vy", "d_safe", "axes"), bools=("active",))
         cls = type(self).__name__
         for f in ("x", "y", "vx", "vy", "active"):
@@ -83,7 +84,7 @@ class SurroundingVehicles(Primitive):
         return tuple(f"slot[{i}]" for i in range(self.n_slots))
 
     def initial_state(self) -> dict[str, Array]:
-        return dict(zip(self._names(), (self.x, self.y, self.vx, self.vy)))
+        return dict(zip(self._names(), (self.x, self.y, self.vx, self.vy), strict=True))
 
     def dynamics(self, x: State, u: Array) -> dict[str, Array]:
         kx, ky, kvx, kvy = self._names()

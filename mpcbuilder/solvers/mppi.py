@@ -43,18 +43,26 @@ class MPPIParams:
       num_samples: K (static), default 1024.
       include_nominal: make sample 0 the unperturbed nominal sequence (static), default
         True, so the update can never be worse than keeping the warm start.
+      min_ess: opt-in floor on the effective sample size, as a fraction of K (default 0:
+        the fixed temperature of the paper). When positive, λ is raised per step to the
+        smallest of ``λ · 2^j`` (j = 0..11) whose weights give ``ESS >= min_ess * K``.
+        Why: when one cost term (a constraint penalty, say) spreads the sample costs far
+        beyond λ, all weight falls on one sample, and that sample's steering noise is
+        applied as it is. Averaging over a floor of samples keeps the channels the big term
+        does not care about smooth.
     """
 
     temperature: Array = 10.0
     noise_std: Array = NOISE_STD
     penalty: Penalty = None  # type: ignore[assignment]  # Penalty() by default
+    min_ess: Array = 0.0
     num_samples: int = static(1024)
     include_nominal: bool = static(True)
 
     def __post_init__(self) -> None:
         if self.penalty is None:
             object.__setattr__(self, "penalty", Penalty())
-        convert_fields(self, ("temperature", "noise_std"))
+        convert_fields(self, ("temperature", "noise_std", "min_ess"))
         if isinstance(self.num_samples, int) and self.num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
 
@@ -96,6 +104,20 @@ class MPPIResult(NamedTuple):
     ess: Array
 
 
+_LAMBDA_GRID = 2.0 ** jnp.arange(12, dtype=DTYPE)
+
+
+def _weights(excess: Array, temperature: Array, min_ess: Array) -> Array:
+    """Normalised ``exp(-excess / λ)`` with λ raised until ``ESS >= min_ess`` (see MPPIParams)."""
+    lambdas = temperature * _LAMBDA_GRID  # (J,)
+    w = jnp.exp(-excess[None, :] / lambdas[:, None])  # (J, K); the best sample has weight 1
+    w = w / jnp.sum(w, axis=1, keepdims=True)
+    ess = 1.0 / jnp.sum(w * w, axis=1)
+    ok = ess >= min_ess
+    j = jnp.where(jnp.any(ok), jnp.argmax(ok), lambdas.shape[0] - 1)
+    return w[j]
+
+
 def mppi_step(
     params: MPPIParams, ocp: OCP, state: MPPIState, x0: Mapping[str, Any]
 ) -> tuple[MPPIResult, MPPIState]:
@@ -115,8 +137,7 @@ def mppi_step(
     costs = jax.vmap(sample_cost)(samples)
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     best = jnp.min(costs)
-    w = jnp.exp(-(costs - best) / params.temperature)
-    w = w / jnp.sum(w)
+    w = _weights(costs - best, params.temperature, params.min_ess * params.num_samples)
     new = jnp.tensordot(w, samples, axes=1)
     traj = ocp.rollout(x0, new, state.u_prev)
     result = MPPIResult(
@@ -140,6 +161,7 @@ class MPPI:
       noise_std: perturbation standard deviation per input.
       penalty: constraint penalty (default: the paper's indicator with μ = 100).
       include_nominal: keep the unperturbed warm start as sample 0.
+      min_ess: opt-in ESS floor as a fraction of K (see :class:`MPPIParams`).
       cache_size: how many OCP structures to keep compiled.
 
     Example:
@@ -160,6 +182,7 @@ class MPPI:
         noise_std: tuple[float, ...] = NOISE_STD,
         penalty: Penalty | None = None,
         include_nominal: bool = True,
+        min_ess: float = 0.0,
         cache_size: int = 32,
     ):
         self.params = MPPIParams(
@@ -168,8 +191,12 @@ class MPPI:
             penalty=penalty if penalty is not None else Penalty(),
             num_samples=num_samples,
             include_nominal=include_nominal,
+            min_ess=min_ess,
         )
         self._step = StructureCache(mppi_step, maxsize=cache_size, name="mppi_step")
+
+    #: The pure step function, for callers that fuse it into a larger program.
+    pure_step = staticmethod(mppi_step)
 
     @property
     def compilations(self) -> int:

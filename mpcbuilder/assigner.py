@@ -1,0 +1,115 @@
+"""The Primitive Assigner (paper Section V-A): which primitives, with which numbers.
+
+From a :class:`~mpcbuilder.tasks.Task` and an :class:`~mpcbuilder.scene.Observation` the
+assigner selects
+
+* the lateral primitive: IDLE → :class:`LaneKeep` in the task's lane, lane change →
+  :class:`LaneChange` to the target lane, with the target lane's leader and follower as
+  its gap vehicles;
+* the longitudinal primitive: :class:`AdaptiveCruise` when the leader in the ego's lane is
+  within ``2 * d_acc`` (with ACC's speed-dependent target gap, ``d_acc + time_gap * v``),
+  else :class:`ConstantSpeed`;
+* the safety primitive: the nearest vehicles, up to ``n_slots`` (the paper: 6), in fixed
+  slots with an activity mask, so the structure does not depend on the traffic.
+
+The rules are one object with one method (:meth:`HighwayAssigner.assign`); a user swaps
+in their own by passing any object with that method to :class:`~mpcbuilder.MPCBuilder`.
+Primitive weights and bounds come from template primitives given at construction; only
+the numbers of the moment are filled in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Protocol
+
+import numpy as np
+
+from mpcbuilder.primitive import Primitive
+from mpcbuilder.primitives import (
+    AdaptiveCruise,
+    ConstantSpeed,
+    LaneChange,
+    LaneKeep,
+    SurroundingVehicles,
+)
+from mpcbuilder.scene import Observation
+from mpcbuilder.tasks import Task
+
+
+@dataclasses.dataclass(frozen=True)
+class Assignment:
+    """The primitives selected for one task at one instant (ego dynamics excluded)."""
+
+    lateral: Primitive
+    longitudinal: Primitive
+    safety: tuple[Primitive, ...]
+
+    def primitives(self) -> tuple[Primitive, ...]:
+        return (self.lateral, self.longitudinal, *self.safety)
+
+
+class Assigner(Protocol):
+    """Anything that assigns primitives to a task; see :class:`HighwayAssigner`."""
+
+    def assign(self, task: Task, obs: Observation) -> Assignment: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class HighwayAssigner:
+    """The paper's rule-based assigner for highway driving.
+
+    Attributes:
+      lane_keep, lane_change, constant_speed, adaptive_cruise, vehicles: template
+        primitives carrying the weights, bounds and safety distances (their position
+        fields are overwritten at every step). ``vehicles.n_slots`` fixes the slot count.
+      perception_range: vehicles farther than this from the ego [m] are ignored, default 60
+        (MPPI's 1 s horizon covers ~30 m; 60 m keeps a margin for closing speeds).
+    """
+
+    lane_keep: LaneKeep = dataclasses.field(default_factory=LaneKeep)
+    lane_change: LaneChange = dataclasses.field(default_factory=LaneChange)
+    constant_speed: ConstantSpeed = dataclasses.field(default_factory=ConstantSpeed)
+    adaptive_cruise: AdaptiveCruise = dataclasses.field(default_factory=AdaptiveCruise)
+    vehicles: SurroundingVehicles = dataclasses.field(default_factory=SurroundingVehicles)
+    perception_range: float = 60.0
+
+    def assign(self, task: Task, obs: Observation) -> Assignment:
+        """Select and parameterise the primitives for ``task`` now."""
+        return Assignment(
+            self.lateral(task, obs), self.longitudinal(obs), (self.safety(obs),)
+        )
+
+    def lateral(self, task: Task, obs: Observation) -> Primitive:
+        y_ref = float(obs.lane_centers[task.lane])
+        if not task.is_lane_change:
+            return dataclasses.replace(self.lane_keep, y_ref=y_ref)
+        n = self.lane_change.n_gap
+        gap_x, gap_v, active = np.zeros(n), np.zeros(n), np.zeros(n, bool)
+        for i, veh in enumerate((obs.leader(task.lane), obs.follower(task.lane))[:n]):
+            if veh is not None:
+                gap_x[i], gap_v[i], active[i] = veh[0], veh[2], True
+        return dataclasses.replace(
+            self.lane_change, y_ref=y_ref, gap_x=gap_x, gap_v=gap_v, gap_active=active
+        )
+
+    def longitudinal(self, obs: Observation) -> Primitive:
+        leader = obs.leader(obs.ego_lane)
+        acc = self.adaptive_cruise
+        d_ref = float(acc.d_acc) + float(acc.time_gap) * float(obs.ego[3])
+        if leader is not None and leader[0] - obs.ego[0] <= 2.0 * d_ref:
+            return dataclasses.replace(acc, x_lead=float(leader[0]), v_lead=float(leader[2]))
+        return self.constant_speed
+
+    def safety(self, obs: Observation) -> SurroundingVehicles:
+        n = self.vehicles.n_slots
+        cols = np.zeros((4, n))
+        active = np.zeros(n, bool)
+        if len(obs.vehicles) and n:
+            d = np.hypot(obs.vehicles[:, 0] - obs.ego[0], obs.vehicles[:, 1] - obs.ego[1])
+            order = np.argsort(d, kind="stable")
+            order = order[d[order] <= self.perception_range][:n]
+            cols[:, : len(order)] = obs.vehicles[order].T
+            active[: len(order)] = True
+        x, y, vx, vy = cols
+        return dataclasses.replace(self.vehicles, x=x, y=y, vx=vx, vy=vy, active=active)

@@ -1,0 +1,257 @@
+"""MPC Builder: the one object a user drives (paper Fig. 2, Section IV).
+
+``builder.step(observation, command)`` assigns primitives for the previous and the
+commanded task from the *current* observation (the Primitive Assigner), composes both
+OCPs with ⊕ (the MPC Composer), checks the commanded one and switches (the MPC Switcher,
+Algorithm 2), solves, and returns the control with a report. Structures (LK/LC × CS/ACC,
+and their iOCP pairs) are compiled once per process and kept in a bounded cache.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from typing import Any
+
+import numpy as np
+
+from mpcbuilder.assigner import Assigner, HighwayAssigner
+from mpcbuilder.commands import Command
+from mpcbuilder.composer import Composer
+from mpcbuilder.jit_cache import StructureCache
+from mpcbuilder.report import Feedback, SwitchStatus, Violation
+from mpcbuilder.scene import Observation
+from mpcbuilder.solvers.mppi import MPPI
+from mpcbuilder.switcher import Mode, direct_step, switched_step
+from mpcbuilder.tasks import Task, TaskRefused, resolve
+
+#: A lane change counts as completed once the ego is this close to the target centre [m].
+LANE_REACHED = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class StepReport:
+    """What happened in one control step.
+
+    Attributes:
+      status: feasible / assisted / rejected for the commanded task this step.
+      task: the task being executed after this step (``O_prev`` of the next step).
+      target: the commanded task.
+      switching: True while a task switch is pending (target differs from the task).
+      iocp_steps: consecutive iOCP steps so far.
+      violation: why the commanded OCP was infeasible (None when it was feasible).
+      path: predicted ego ``(x, y)`` over the horizon, ``(N + 1, 2)``.
+      cost: MPPI cost of the solved OCP's new nominal sequence.
+      latency_s: wall time of the whole step (assign + compose + check + solve).
+    """
+
+    status: SwitchStatus
+    task: Task
+    target: Task
+    switching: bool
+    iocp_steps: int
+    violation: Violation | None
+    path: np.ndarray
+    cost: float
+    latency_s: float
+
+
+@dataclasses.dataclass
+class BuilderStats:
+    """Per-episode counts of lane-change requests and their outcome."""
+
+    lane_change_requests: int = 0
+    accepted_directly: int = 0
+    assisted: int = 0
+    rejected: int = 0
+    refused: int = 0  # no such lane
+    completed: int = 0
+
+
+class MPCBuilder:
+    """Assigner + Composer + Switcher + solver, stepping once per control period.
+
+    Args:
+      solver: the sampling solver (default ``MPPI()``, K = 1024).
+      assigner: primitive assignment rules (default :class:`HighwayAssigner`).
+      composer: OCP composition (horizon, Δτ, U, ego model).
+      n_max: iOCP step limit before rejection (paper: 50). 0 disables the iOCP: an
+        infeasible switch is rejected at once (the paper's "without iOCP" ablation).
+      rho: ``(rho_g, rho_h)`` of the iOCP penalty.
+      use_switcher: False solves the commanded OCP directly, with no check and no iOCP
+        (the LVLM2MPC baseline).
+      cache_size: compiled structures kept.
+    """
+
+    def __init__(
+        self,
+        solver: MPPI | None = None,
+        assigner: Assigner | None = None,
+        composer: Composer | None = None,
+        n_max: int = 50,
+        rho: tuple[float, float] = (1.0, 1.0),
+        use_switcher: bool = True,
+        cache_size: int = 32,
+    ):
+        self.solver = solver if solver is not None else MPPI()
+        self.assigner = assigner if assigner is not None else HighwayAssigner()
+        self.composer = composer if composer is not None else Composer()
+        self.n_max = int(n_max)
+        self.rho = np.asarray(rho, np.float32)
+        self.use_switcher = use_switcher
+        solve = type(self.solver).pure_step
+        fn = functools.partial(switched_step if use_switcher else direct_step, solve)
+        self._step = StructureCache(fn, maxsize=cache_size, name="mpc_builder_step")
+        self._solver_state: Any = None
+        self.stats = BuilderStats()
+        self._task: Task | None = None
+        self._target: Task | None = None
+        self._last_command: Command | None = None
+        self._n_iocp = 0
+        self._request_iocp = 0
+        self._feedback: Feedback | None = None
+
+    # ----- episode ---------------------------------------------------------------------
+    def reset(self, obs: Observation, key: int = 0) -> None:
+        """Start an episode: keep the ego's current lane, zero warm start."""
+        self._task = self._target = Task.keep(obs.ego_lane)
+        self._last_command = Command.IDLE
+        self._n_iocp = self._request_iocp = 0
+        self._feedback = None
+        self.stats = BuilderStats()
+        ocp = self.composer(self.assigner.assign(self._task, obs))
+        self._solver_state = self.solver.init(ocp, key)
+
+    @property
+    def task(self) -> Task:
+        """The task being executed (``O_prev``)."""
+        self._require_reset()
+        return self._task
+
+    @property
+    def target(self) -> Task:
+        """The commanded task (equal to :attr:`task` unless a switch is pending)."""
+        self._require_reset()
+        return self._target
+
+    @property
+    def compilations(self) -> int:
+        return self._step.compilations
+
+    def feedback(self) -> Feedback | None:
+        """Feedback about the last command request, for the planner."""
+        return self._feedback
+
+    # ----- commands --------------------------------------------------------------------
+    def request(self, command: Command, obs: Observation) -> None:
+        """A new command from the planner (resolved against the committed lane)."""
+        self._require_reset()
+        self._last_command = command
+        current = self._task
+        lane_change_in_progress = current.is_lane_change and not self._reached(current, obs)
+        if command is current.command and lane_change_in_progress:
+            self._retarget(current)  # "keep changing lanes": continue, not one more lane
+            return
+        if command.is_lane_change:
+            self.stats.lane_change_requests += 1
+        try:
+            task = resolve(command, current.lane, obs.n_lanes)
+        except TaskRefused as err:
+            if command.is_lane_change:
+                self.stats.refused += 1
+            self._retarget(current)
+            violation = Violation(str(err), "lane", 0, 0.0, "refused")
+            self._feedback = Feedback(command, SwitchStatus.REJECTED, 0, violation)
+            return
+        self._retarget(task)
+        self._feedback = None
+
+    def _retarget(self, task: Task) -> None:
+        if task != self._target:
+            self._n_iocp = self._request_iocp = 0
+        self._target = task
+
+    # ----- control ---------------------------------------------------------------------
+    def step(self, obs: Observation, command: Command | None = None) -> tuple[np.ndarray, StepReport]:
+        """One control step. ``command`` is a request when it differs from the last one.
+
+        Returns:
+          ``(u, report)`` with ``u = (a, delta)`` as a NumPy array.
+        """
+        t0 = time.perf_counter()
+        self._require_reset()
+        if command is not None and command != self._last_command:
+            self.request(command, obs)
+        x0 = dict(zip(("x", "y", "theta", "v"), obs.ego.astype(np.float32), strict=True))
+        target_ocp = self.composer(self.assigner.assign(self._target, obs))
+        params = self.solver.params
+        if self.use_switcher:
+            prev_ocp = self.composer(self.assigner.assign(self._task, obs))
+            out = self._step(
+                params, prev_ocp, target_ocp, self.rho, self._solver_state,
+                np.int32(self._n_iocp), np.int32(self.n_max), x0,
+            )
+        else:
+            out = self._step(params, target_ocp, self._solver_state, x0)
+        u = np.asarray(out.u)  # the one host transfer that must wait for the solve
+        mode = Mode(int(out.mode))
+        self._solver_state = out.solver_state
+        feasible = bool(out.feasibility.feasible)
+        violation = None if feasible else out.feasibility.violation(target_ocp)
+        switching = self._target != self._task
+        status = self._advance(mode, switching, violation)
+        if self._task.is_lane_change and self._reached(self._task, obs):
+            self.stats.completed += 1
+            self._task = self._target = Task.keep(self._task.lane)
+        report = StepReport(
+            status=status,
+            task=self._task,
+            target=self._target,
+            switching=self._target != self._task,
+            iocp_steps=self._n_iocp,
+            violation=violation,
+            path=np.asarray(out.path),
+            cost=float(out.cost),
+            latency_s=time.perf_counter() - t0,
+        )
+        return u, report
+
+    def _advance(self, mode: Mode, switching: bool, violation: Violation | None) -> SwitchStatus:
+        """Apply Algorithm 2's outcome to the task bookkeeping and the statistics."""
+        command = self._target.command
+        if not self.use_switcher or mode is Mode.TARGET:
+            if switching and self._target.is_lane_change:
+                if self._request_iocp:
+                    self.stats.assisted += 1
+                else:
+                    self.stats.accepted_directly += 1
+            if switching or self._feedback is None:
+                self._feedback = Feedback(command, SwitchStatus.FEASIBLE, self._request_iocp)
+            self._task = self._target
+            self._n_iocp = self._request_iocp = 0
+            return SwitchStatus.FEASIBLE
+        if mode is Mode.IOCP:
+            self._n_iocp += 1
+            self._request_iocp += 1
+            if switching:
+                self._feedback = Feedback(
+                    command, SwitchStatus.ASSISTED, self._request_iocp, violation
+                )
+            return SwitchStatus.ASSISTED
+        # Mode.PREV: rejected; revert so later steps do not retry until a new command.
+        if switching:
+            if self._target.is_lane_change:
+                self.stats.rejected += 1
+            self._feedback = Feedback(command, SwitchStatus.REJECTED, self._request_iocp, violation)
+        self._target = self._task
+        self._n_iocp = self._request_iocp = 0
+        return SwitchStatus.REJECTED
+
+    @staticmethod
+    def _reached(task: Task, obs: Observation) -> bool:
+        return abs(obs.ego[1] - obs.lane_centers[task.lane]) < LANE_REACHED
+
+    def _require_reset(self) -> None:
+        if self._task is None:
+            raise RuntimeError("call MPCBuilder.reset(observation) before stepping")

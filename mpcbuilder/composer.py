@@ -1,0 +1,33 @@
+"""The MPC Composer (paper Section IV-D): an OCP from an assignment, with ⊕ only."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from mpcbuilder.assigner import Assignment
+from mpcbuilder.compose import compose
+from mpcbuilder.ocp import OCP, U_MAX, U_MIN
+from mpcbuilder.primitive import Primitive
+from mpcbuilder.primitives import KinematicBicycle
+
+
+@dataclasses.dataclass(frozen=True)
+class Composer:
+    """Builds ``O = (U, KBM ⊕ lateral ⊕ longitudinal ⊕ safety...)``.
+
+    Attributes:
+      ego: the ego-dynamics primitive, default highway-env's bicycle.
+      horizon: N, default 20.
+      dt: Δτ [s], default 0.05.
+      u_min, u_max: input bounds U.
+    """
+
+    ego: Primitive = dataclasses.field(default_factory=KinematicBicycle)
+    horizon: int = 20
+    dt: float = 0.05
+    u_min: tuple[float, ...] = U_MIN
+    u_max: tuple[float, ...] = U_MAX
+
+    def __call__(self, assignment: Assignment) -> OCP:
+        model = compose(self.ego, *assignment.primitives())
+        return OCP(model, u_min=self.u_min, u_max=self.u_max, dt=self.dt, horizon=self.horizon)

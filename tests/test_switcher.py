@@ -1,0 +1,152 @@
+"""MPC Switcher (Algorithm 2) and MPC Builder task bookkeeping, on a synthetic scene."""
+
+import numpy as np
+import pytest
+
+from mpcbuilder import Command, MPPI, SwitchStatus, check_feasibility
+from mpcbuilder.builder import MPCBuilder
+from mpcbuilder.switcher import Mode, switch
+from mpcbuilder.tasks import Task
+from tests.scene_sim import SceneSim
+
+K = 256
+
+
+@pytest.mark.parametrize(
+    "feasible, n, n_max, mode, n_next",
+    [
+        (True, 0, 50, Mode.TARGET, 0),  # line 2-5: feasible -> target, counter reset
+        (True, 17, 50, Mode.TARGET, 0),
+        (False, 0, 50, Mode.IOCP, 1),  # line 8-10: iOCP, count
+        (False, 49, 50, Mode.IOCP, 50),
+        (False, 50, 50, Mode.PREV, 0),  # line 12-14: revert, reject, reset
+        (False, 0, 0, Mode.PREV, 0),  # n_max = 0: no iOCP at all
+    ],
+)
+def test_switch_is_algorithm_2(feasible, n, n_max, mode, n_next):
+    got_mode, got_n = switch(feasible, n, n_max)
+    assert int(got_mode) == mode and int(got_n) == n_next
+
+
+def make_builder(n_max=50, **kw):
+    return MPCBuilder(solver=MPPI(num_samples=K), n_max=n_max, **kw)
+
+
+def test_feasible_lane_change_is_taken_at_once():
+    sim = SceneSim([0, 4, 0, 25], [[40, 4, 25, 0]])  # target lane 0 empty
+    b = make_builder()
+    b.reset(sim.obs())
+    u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+    assert rep.status is SwitchStatus.FEASIBLE
+    assert rep.task == Task(Command.LANE_LEFT, 0, 1) and not rep.switching
+    assert b.stats.accepted_directly == 1 and b.stats.assisted == 0
+    assert b.feedback().status is SwitchStatus.FEASIBLE
+
+
+def test_closed_gap_is_assisted_then_rejected_and_reverted():
+    # A car exactly alongside in the target lane at the same speed: the gap cannot open
+    # within n_max = 4 steps, so Algorithm 2 runs the iOCP 4 times and then rejects.
+    sim = SceneSim([0, 4, 0, 25], [[0, 0, 25, 0]])
+    b = make_builder(n_max=4)
+    b.reset(sim.obs())
+    statuses = []
+    for _ in range(6):
+        u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+        statuses.append(rep.status)
+        if rep.status is SwitchStatus.ASSISTED:
+            assert rep.switching and rep.violation is not None
+            assert rep.violation.step == 0  # the car is alongside now
+        sim.step(u)
+    assert statuses[:5] == [SwitchStatus.ASSISTED] * 4 + [SwitchStatus.REJECTED]
+    assert statuses[5] is SwitchStatus.FEASIBLE  # reverted: nothing pending any more
+    assert b.task == Task.keep(1) and b.target == Task.keep(1)
+    assert b.stats.rejected == 1 and b.stats.assisted == 0
+    fb = b.feedback()
+    assert fb.status is SwitchStatus.REJECTED and fb.iocp_steps == 4
+    assert fb.violation.constraint.startswith(("lane_change/gap", "pv/slot"))
+    # The revert is feasible: the previous task's OCP passes the check.
+    prev = b.composer(b.assigner.assign(b.task, sim.obs()))
+    st = b._solver_state
+    x0 = dict(zip(("x", "y", "theta", "v"), sim.ego, strict=True))
+    assert bool(check_feasibility(prev, x0, st.nominal, st.u_prev).feasible)
+    assert abs(sim.ego[1] - 4.0) < 0.5  # it never moved into the occupied lane
+
+
+def test_small_gap_is_assisted_by_adjusting_speed():
+    # The target-lane car is 7 m ahead (d_safe_lc = 10 m): the iOCP must slow the ego down
+    # until the gap is open, then the lane change is accepted as "assisted".
+    sim = SceneSim([0, 4, 0, 25], [[7, 0, 25, 0]])
+    b = make_builder(n_max=50)
+    b.reset(sim.obs())
+    seen = []
+    for _ in range(60):
+        u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+        seen.append(rep.status)
+        sim.step(u)
+        if rep.status is not SwitchStatus.ASSISTED:
+            break
+    assert seen[0] is SwitchStatus.ASSISTED
+    assert seen[-1] is SwitchStatus.FEASIBLE, seen
+    assert b.stats.assisted == 1 and b.task.is_lane_change
+    assert sim.ego[3] < 25.0  # speed was adjusted
+    assert sim.vehicles[0, 0] - sim.ego[0] >= 10.0 - 0.5  # the gap is (about) open
+
+
+def test_same_command_repeated_is_not_a_new_request():
+    sim = SceneSim([0, 4, 0, 25], [])
+    b = make_builder()
+    b.reset(sim.obs())
+    for _ in range(5):
+        u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+        sim.step(u)
+    assert b.stats.lane_change_requests == 1
+    assert b.task == Task(Command.LANE_LEFT, 0, 1)  # not lane -1, not two changes
+
+
+def test_refused_lane_change_off_the_road():
+    sim = SceneSim([0, 0, 0, 25], [])
+    b = make_builder()
+    b.reset(sim.obs())
+    u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+    assert b.task == Task.keep(0) and b.stats.refused == 1
+    fb = b.feedback()
+    assert fb.status is SwitchStatus.REJECTED and "no lane to the left" in fb.violation.constraint
+
+
+def test_lane_change_completes_and_becomes_lane_keep():
+    sim = SceneSim([0, 4, 0, 25], [])
+    b = make_builder()
+    b.reset(sim.obs())
+    for _ in range(80):
+        u, rep = b.step(sim.obs(), Command.LANE_RIGHT)
+        sim.step(u)
+    assert b.stats.completed == 1
+    assert b.task == Task.keep(2)
+    assert abs(sim.ego[1] - 8.0) < 0.5
+
+
+def test_direct_mode_never_checks_or_assists():
+    sim = SceneSim([0, 4, 0, 25], [[0, 0, 25, 0]])
+    b = make_builder(use_switcher=False)
+    b.reset(sim.obs())
+    u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+    assert rep.status is SwitchStatus.FEASIBLE and b.task.is_lane_change
+    assert b.stats.assisted == 0 and b.stats.rejected == 0
+
+
+def test_numbers_never_recompile_structures_compile_once():
+    rng = np.random.default_rng(0)
+    sim = SceneSim([0, 4, 0, 25], [[30, 4, 22, 0], [-20, 0, 26, 0]])
+    b = make_builder()
+    b.reset(sim.obs())
+    u, _ = b.step(sim.obs())
+    assert b.compilations == 1  # (LK+ACC, LK+ACC)
+    for _ in range(10):  # new traffic numbers every step, same structure
+        sim.vehicles = sim.vehicles + rng.normal(0, 0.5, sim.vehicles.shape) * [1, 0, 1, 0]
+        u, _ = b.step(sim.obs())
+        sim.step(u)
+    assert b.compilations == 1
+    sim.vehicles = np.zeros((0, 4))  # no leader: CS instead of ACC, a new structure
+    b.step(sim.obs())
+    b.step(sim.obs())
+    assert b.compilations == 2
