@@ -5,6 +5,7 @@ Compose primitives with ``+`` (the paper's ⊕, :func:`compose`), wrap them in a
 :func:`check_feasibility`, and solve with :class:`MPPI`.
 """
 
+from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
 from mpcbuilder.commands import Command
 from mpcbuilder.compose import Composite, CompositionError, compose
 from mpcbuilder.feasibility import Feasibility, check_feasibility
@@ -43,7 +44,10 @@ __all__ = [
     "Trajectory",
     "Violation",
     "check_feasibility",
+    "convert_fields",
     "compose",
     "iocp",
+    "pytree_dataclass",
     "shift",
+    "static",
 ]

@@ -69,6 +69,20 @@ class BuilderStats:
     completed: int = 0
 
 
+_SHARED: dict[tuple[Any, bool], StructureCache] = {}
+
+
+def _step_cache(solve: Any, use_switcher: bool, size: int, shared: bool) -> StructureCache:
+    key = (solve, use_switcher)
+    if shared and key in _SHARED:
+        return _SHARED[key]
+    fn = functools.partial(switched_step if use_switcher else direct_step, solve)
+    cache = StructureCache(fn, maxsize=size, name="mpc_builder_step")
+    if shared:
+        _SHARED[key] = cache
+    return cache
+
+
 class MPCBuilder:
     """Assigner + Composer + Switcher + solver, stepping once per control period.
 
@@ -81,7 +95,12 @@ class MPCBuilder:
       rho: ``(rho_g, rho_h)`` of the iOCP penalty.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
-      cache_size: compiled structures kept.
+      cache_size: compiled structures kept (for a shared cache: set by its first user).
+      share_cache: share compiled steps with every other builder of this process that uses
+        the same solver type and mode, so a structure compiles at most once per process
+        (solver numbers such as λ are traced and shared; a different K is a different
+        structure). False gives this builder a private cache, e.g. to count its
+        compilations in isolation.
     """
 
     def __init__(
@@ -93,6 +112,7 @@ class MPCBuilder:
         rho: tuple[float, float] = (1.0, 1.0),
         use_switcher: bool = True,
         cache_size: int = 32,
+        share_cache: bool = True,
     ):
         self.solver = solver if solver is not None else MPPI()
         self.assigner = assigner if assigner is not None else HighwayAssigner()
@@ -100,9 +120,7 @@ class MPCBuilder:
         self.n_max = int(n_max)
         self.rho = np.asarray(rho, np.float32)
         self.use_switcher = use_switcher
-        solve = type(self.solver).pure_step
-        fn = functools.partial(switched_step if use_switcher else direct_step, solve)
-        self._step = StructureCache(fn, maxsize=cache_size, name="mpc_builder_step")
+        self._step = _step_cache(type(self.solver).pure_step, use_switcher, cache_size, share_cache)
         self._solver_state: Any = None
         self.stats = BuilderStats()
         self._task: Task | None = None
@@ -137,6 +155,7 @@ class MPCBuilder:
 
     @property
     def compilations(self) -> int:
+        """Compilations so far in this builder's (possibly shared) step cache."""
         return self._step.compilations
 
     def feedback(self) -> Feedback | None:

@@ -137,7 +137,7 @@ def test_direct_mode_never_checks_or_assists():
 def test_numbers_never_recompile_structures_compile_once():
     rng = np.random.default_rng(0)
     sim = SceneSim([0, 4, 0, 25], [[30, 4, 22, 0], [-20, 0, 26, 0]])
-    b = make_builder()
+    b = make_builder(share_cache=False)
     b.reset(sim.obs())
     u, _ = b.step(sim.obs())
     assert b.compilations == 1  # (LK+ACC, LK+ACC)

@@ -1,0 +1,163 @@
+"""The highway demo: one 50 s episode of LVLM-MPCBuilder in congested highway-env traffic.
+
+With no arguments and no network it uses the offline planner (an emulation of the
+paper's GPT-4o decisions, :class:`planner.hurried.HurriedDriverPlanner`) and writes, into
+the output folder it prints:
+
+* ``episode_<seed>.gif`` — the bird's-eye view with the MPPI predicted path, the command
+  and the switcher state (green feasible, orange assisted by the iOCP, red rejected);
+* ``episode_<seed>.png`` — lane position and speed over time with the decisions marked;
+* ``episode_<seed>.json`` — the summary (success, distance, lane changes, assisted,
+  rejected, gaps, latency percentiles, ...), and ``summary.json`` over all episodes.
+
+    python examples/highway_demo.py                      # offline, seed 0
+    python examples/highway_demo.py --episodes 3 --no-render
+    python examples/highway_demo.py --planner openai --base-url http://127.0.0.1:8000/v1 \
+        --model llava --api-key-env MY_KEY
+    python examples/highway_demo.py --planner replay --recording runs/llm.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and math.isinf(x):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def _clean(obj):
+    """Replace inf/nan by None so the JSON is standard."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def make_planner(args):
+    if args.planner == "offline":
+        from planner.hurried import HurriedDriverPlanner
+
+        return HurriedDriverPlanner(safety_instruction=not args.no_safety_instruction)
+    from planner import make_planner as factory
+
+    if args.planner == "openai":
+        return factory(
+            "openai", base_url=args.base_url, model=args.model, api_key_env=args.api_key_env,
+            safety=not args.no_safety_instruction, record=args.record,
+        )
+    if args.planner == "replay":
+        if not args.recording:
+            sys.exit("--planner replay needs --recording FILE")
+        return factory("replay", recording=args.recording)
+    sys.exit(f"unknown planner {args.planner!r}")
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)")
+    p.add_argument("--planner", choices=("offline", "openai", "replay"), default="offline")
+    p.add_argument("--base-url", default="https://api.openai.com/v1")
+    p.add_argument("--model", default="gpt-4o")
+    p.add_argument("--api-key-env", default="OPENAI_API_KEY", help="name of the env var holding the key")
+    p.add_argument("--record", default=None, help="record LLM requests/responses to this JSONL")
+    p.add_argument("--recording", default=None, help="JSONL to replay (--planner replay)")
+    p.add_argument("--no-safety-instruction", action="store_true")
+    p.add_argument("--samples", type=int, default=1024, help="MPPI samples K")
+    p.add_argument("--no-render", action="store_true", help="no GIF (faster)")
+    p.add_argument("--frame-every", type=int, default=2, help="render every n-th control step")
+    p.add_argument("--out", default=None, help="output folder (default runs/demo-<time>)")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> list[dict]:
+    args = parse_args(argv)
+    from tqdm import tqdm
+
+    from mpcbuilder.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.envs.episode import LoopConfig, run_episode
+    from mpcbuilder.envs.highway_setup import highway_builder
+    from mpcbuilder.envs.metrics import summarize
+    from mpcbuilder.envs.render import annotate, plot_episode, write_animation
+
+    out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"writing to {out.resolve()}")
+    render = not args.no_render
+    adapter = HighwayAdapter(HighwayConfig(render=render))
+    planner = make_planner(args)
+    builder = highway_builder(num_samples=args.samples)
+    n_steps = adapter.n_steps if args.steps is None else min(args.steps, adapter.n_steps)
+    summaries = []
+    for ep in range(args.episodes):
+        seed = args.seed + ep
+        frames: list[np.ndarray] = []
+
+        def on_step(adapter, obs, report, log, frames=frames):
+            k = len(log.u)
+            if not render or report is None or (k - 1) % args.frame_every:
+                return
+            last = log.decisions[-1] if log.decisions else None
+            lines = [
+                f"{report.status.value.upper()}"
+                + (f"  iOCP step {report.iocp_steps}" if report.iocp_steps else ""),
+                f"t={obs.time:5.2f}s  v={obs.ego[3]:5.2f} m/s  lane {obs.ego_lane}",
+                f"command {log.command[-1]}  task: {report.task.describe()}",
+                f"target: {report.target.describe()}",
+            ]
+            if report.violation is not None:
+                lines.append(report.violation.describe()[:52])
+            if last is not None and last.rationale:
+                lines.append(last.rationale[:52])
+            frame = adapter.render()
+            # The path was predicted from the state before this step; the frame is after it.
+            frames.append(annotate(frame, adapter.pixel_transform(), report.path, lines,
+                                   report.status.value))
+
+        with tqdm(total=n_steps, desc=f"episode seed {seed}", unit="step", leave=True) as bar:
+            log = run_episode(
+                adapter, planner, builder, LoopConfig(method="mpcbuilder", max_steps=n_steps),
+                seed=seed, on_step=on_step, progress=lambda k: bar.update(k - bar.n),
+            )
+        lanes = np.asarray([4.0 * i for i in range(adapter.config.lanes)])
+        summary = summarize(log, lanes, n_steps)
+        summary["planner"] = args.planner
+        summaries.append(summary)
+        stem = out / f"episode_{seed}"
+        (stem.with_suffix(".json")).write_text(json.dumps(_clean(summary), indent=2, default=_json_default))
+        plot_episode(log, lanes, stem.with_suffix(".png"),
+                     title=f"LVLM-MPCBuilder, seed {seed}, planner {args.planner}")
+        if frames:
+            anim = write_animation(frames, stem.with_suffix(".gif"), fps=20.0 / args.frame_every)
+            print(f"  animation: {anim}")
+        lat = summary["controller_latency_ms"]
+        print(
+            f"  seed {seed}: success={summary['success']} distance={summary['travel_distance_m']:.0f} m "
+            f"LC decisions={summary['lane_change_decisions']} executed={summary['lane_changes_executed']} "
+            f"safe={summary['safe_lane_changes']} assisted={summary['assisted']} "
+            f"rejected={summary['rejected']} step latency p50={lat.get('p50', float('nan')):.2f} ms "
+            f"p99={lat.get('p99', float('nan')):.2f} ms wall={summary['wall_s']:.1f} s"
+        )
+    (out / "summary.json").write_text(json.dumps(_clean(summaries), indent=2, default=_json_default))
+    adapter.close()
+    return summaries
+
+
+if __name__ == "__main__":
+    main()

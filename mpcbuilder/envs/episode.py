@@ -1,0 +1,257 @@
+"""One closed-loop episode: planner → (MPC Builder | direct MPC | PID) → highway-env.
+
+The three methods of the paper's Section V-B share this loop, the planner interface and
+the metrics, so they can only differ in what they are meant to differ in:
+
+* ``"mpcbuilder"`` (LVLM-MPCBuilder): feasibility check, iOCP assistance, rejection, and
+  feedback to the planner. After each plan the MPC runs the iOCP steps plus
+  ``control_steps_per_plan`` (30) further steps before the next plan.
+* ``"direct"`` (LVLM2MPC): the same commanded OCP solved directly; no check, no iOCP, no
+  feedback. Same planning cadence (30 control steps).
+* ``"pid"`` (LVLM2PID): highway-env's own controller (``DiscreteMetaAction``), a plan
+  every ``pid_plan_period`` seconds (1 s), no feedback. The meta-action is sent at the
+  planning step and IDLE (which changes nothing) at the other 20 Hz steps, so the PID
+  episode is recorded at the same 20 Hz as the MPC ones.
+
+The simulation is synchronous, as in the paper: it waits for the planner.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from mpcbuilder.commands import Command
+from mpcbuilder.envs.gaps import lane_gaps, unsafe_at_decision
+from mpcbuilder.envs.highway import HighwayAdapter, StepInfo
+from mpcbuilder.report import SwitchStatus
+from mpcbuilder.scene import Observation
+
+METHODS = ("mpcbuilder", "direct", "pid")
+_STATUS_CODE = {SwitchStatus.FEASIBLE: 0, SwitchStatus.ASSISTED: 1, SwitchStatus.REJECTED: 2}
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """How the loop runs.
+
+    Attributes:
+      method: ``"mpcbuilder"``, ``"direct"`` or ``"pid"``.
+      control_steps_per_plan: MPC steps after the iOCP steps before the next plan (30).
+      pid_plan_period: seconds between plans of the PID baseline (1.0).
+      max_steps: stop after this many control steps (None: the scenario's full length).
+      image_for_planner: render the BEV frame into the planner's observation.
+    """
+
+    method: str = "mpcbuilder"
+    control_steps_per_plan: int = 30
+    pid_plan_period: float = 1.0
+    max_steps: int | None = None
+    image_for_planner: bool = False
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+
+
+@dataclasses.dataclass
+class DecisionRecord:
+    """One planning step."""
+
+    step: int
+    time: float
+    command: str
+    rationale: str
+    fallback: bool
+    unsafe_at_decision: bool
+    latency_s: float
+    info: dict[str, Any]
+
+
+@dataclasses.dataclass
+class EpisodeLog:
+    """Everything recorded in one episode (per-step arrays at the control rate)."""
+
+    seed: int | None
+    method: str
+    dt: float
+    t: list[float] = dataclasses.field(default_factory=list)
+    ego: list[np.ndarray] = dataclasses.field(default_factory=list)  # (x, y, theta, v)
+    u: list[np.ndarray] = dataclasses.field(default_factory=list)  # applied (a, delta)
+    lane: list[int] = dataclasses.field(default_factory=list)
+    task_lane: list[int] = dataclasses.field(default_factory=list)
+    command: list[str] = dataclasses.field(default_factory=list)
+    status: list[int] = dataclasses.field(default_factory=list)  # 0 feasible, 1 assisted, 2 rejected
+    gaps: list[np.ndarray] = dataclasses.field(default_factory=list)  # (lanes, 2) front/rear
+    ttc: list[float] = dataclasses.field(default_factory=list)
+    latency_s: list[float] = dataclasses.field(default_factory=list)
+    decisions: list[DecisionRecord] = dataclasses.field(default_factory=list)
+    crashed: bool = False
+    offroad: bool = False
+    builder_stats: dict[str, int] = dataclasses.field(default_factory=dict)
+    wall_s: float = 0.0
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The per-step records as NumPy arrays."""
+        return {
+            "t": np.asarray(self.t),
+            "ego": np.asarray(self.ego).reshape(-1, 4),
+            "u": np.asarray(self.u).reshape(-1, 2),
+            "lane": np.asarray(self.lane, int),
+            "task_lane": np.asarray(self.task_lane, int),
+            "status": np.asarray(self.status, int),
+            "gaps": np.asarray(self.gaps),
+            "ttc": np.asarray(self.ttc),
+            "latency_s": np.asarray(self.latency_s),
+        }
+
+
+StepHook = Callable[[HighwayAdapter, Observation, Any, EpisodeLog], None]
+
+
+def run_episode(
+    adapter: HighwayAdapter,
+    planner: Any,
+    builder: Any = None,
+    config: LoopConfig | None = None,
+    seed: int | None = None,
+    on_step: StepHook | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> EpisodeLog:
+    """Run one episode and record it.
+
+    Args:
+      adapter: the highway scenario (discrete mode for ``"pid"``, continuous otherwise).
+      planner: any :class:`planner.base.Planner`.
+      builder: an :class:`~mpcbuilder.MPCBuilder` for the MPC methods (its
+        ``use_switcher`` must match the method), None for ``"pid"``.
+      config: loop settings.
+      seed: the episode seed (scene, planner and solver).
+      on_step: called after every control step with ``(adapter, obs, report, log)``
+        (``report`` is the builder's StepReport, None for PID) — e.g. to render frames.
+      progress: called with the number of steps done after every step.
+
+    Returns:
+      The :class:`EpisodeLog`.
+    """
+    cfg = config if config is not None else LoopConfig()
+    _check_setup(adapter, builder, cfg)
+    t0 = time.perf_counter()
+    obs = adapter.reset(seed)
+    planner.reset(seed)
+    log = EpisodeLog(seed=adapter.seed, method=cfg.method, dt=adapter.dt)
+    if builder is not None:
+        builder.reset(obs, key=0 if seed is None else int(seed))
+    n_steps = adapter.n_steps if cfg.max_steps is None else min(cfg.max_steps, adapter.n_steps)
+    plan_every = max(1, round(cfg.pid_plan_period / adapter.dt))
+    since_plan = None  # control steps since the last plan that were not iOCP steps
+    command = Command.IDLE
+    for k in range(n_steps):
+        if cfg.method == "pid":
+            plan_now = k % plan_every == 0
+        else:
+            plan_now = since_plan is None or since_plan >= cfg.control_steps_per_plan
+        if plan_now:
+            feedback = builder.feedback() if cfg.method == "mpcbuilder" else None
+            seen = adapter.observe(image=True) if cfg.image_for_planner else obs
+            tp = time.perf_counter()
+            decision = planner.plan(seen, feedback)
+            latency = time.perf_counter() - tp
+            command = decision.command
+            relative_to = builder.task.lane if builder is not None else None
+            log.decisions.append(
+                DecisionRecord(
+                    step=k,
+                    time=obs.time,
+                    command=command.value,
+                    rationale=decision.rationale,
+                    fallback=decision.fallback,
+                    unsafe_at_decision=unsafe_at_decision(obs, command, relative_to),
+                    latency_s=latency,
+                    info=dict(decision.info),
+                )
+            )
+            # A fallback ("keep the current task") is no new request: re-requesting a
+            # finished LANE_LEFT would start another lane change.
+            if builder is not None and not decision.fallback:
+                builder.request(command, obs)
+            since_plan = 0
+        report = None
+        if cfg.method == "pid":
+            sent = command if plan_now else Command.IDLE
+            tc = time.perf_counter()
+            obs_next, info = adapter.step_command(sent)
+            log.latency_s.append(time.perf_counter() - tc)
+            applied = np.asarray(info.applied)
+            status, task_lane = 0, int(adapter.unwrapped.vehicle.target_lane_index[2])
+        else:
+            u, report = builder.step(obs)
+            obs_next, info = adapter.step(float(u[0]), float(u[1]))
+            log.latency_s.append(report.latency_s)
+            applied = u
+            status, task_lane = _STATUS_CODE[report.status], report.task.lane
+            since_plan += report.status is not SwitchStatus.ASSISTED
+        _record(log, obs, applied, command, status, task_lane)
+        obs = obs_next
+        if on_step is not None:
+            on_step(adapter, obs, report, log)
+        if progress is not None:
+            progress(k + 1)
+        if _finished(log, info):
+            break
+    _record_final(log, obs)
+    if builder is not None:
+        log.builder_stats = dataclasses.asdict(builder.stats)
+    log.wall_s = time.perf_counter() - t0
+    return log
+
+
+def _check_setup(adapter: HighwayAdapter, builder: Any, cfg: LoopConfig) -> None:
+    discrete = adapter.config.discrete
+    if cfg.method == "pid":
+        if not discrete:
+            raise ValueError("method 'pid' needs HighwayConfig(discrete=True)")
+        if builder is not None:
+            raise ValueError("method 'pid' takes no MPC builder")
+        return
+    if discrete:
+        raise ValueError(f"method {cfg.method!r} needs the continuous-action scenario")
+    if builder is None:
+        raise ValueError(f"method {cfg.method!r} needs an MPCBuilder")
+    if builder.use_switcher != (cfg.method == "mpcbuilder"):
+        raise ValueError(
+            f"method {cfg.method!r} needs MPCBuilder(use_switcher={cfg.method == 'mpcbuilder'})"
+        )
+
+
+def _record(log: EpisodeLog, obs: Observation, u, command: Command, status: int, lane: int):
+    log.t.append(obs.time)
+    log.ego.append(obs.ego.copy())
+    log.u.append(np.asarray(u, float).copy())
+    log.lane.append(obs.ego_lane)
+    log.task_lane.append(lane)
+    log.command.append(command.value)
+    log.status.append(status)
+    gaps = [lane_gaps(obs, i) for i in range(obs.n_lanes)]
+    log.gaps.append(np.array([[g.front_gap, g.rear_gap] for g in gaps]))
+    log.ttc.append(gaps[obs.ego_lane].ttc_front)
+
+
+def _record_final(log: EpisodeLog, obs: Observation) -> None:
+    # The state after the last step, so distances and lane changes include it.
+    log.t.append(obs.time)
+    log.ego.append(obs.ego.copy())
+    log.lane.append(obs.ego_lane)
+    gaps = [lane_gaps(obs, i) for i in range(obs.n_lanes)]
+    log.gaps.append(np.array([[g.front_gap, g.rear_gap] for g in gaps]))
+    log.ttc.append(gaps[obs.ego_lane].ttc_front)
+
+
+def _finished(log: EpisodeLog, info: StepInfo) -> bool:
+    log.crashed = log.crashed or info.crashed
+    log.offroad = log.offroad or info.offroad
+    return info.done

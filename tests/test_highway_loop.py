@@ -1,0 +1,170 @@
+"""MPC Builder in the real highway-env: short, seeded, CI-sized closed loops."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("highway_env")
+
+from mpcbuilder import Command, SwitchStatus  # noqa: E402
+from mpcbuilder.envs import HighwayAdapter, HighwayConfig  # noqa: E402
+from mpcbuilder.envs.episode import LoopConfig, run_episode  # noqa: E402
+from mpcbuilder.envs.highway_setup import highway_builder  # noqa: E402
+from mpcbuilder.envs.metrics import lane_change_events, summarize  # noqa: E402
+from planner.base import Decision  # noqa: E402
+
+LANES = np.array([0.0, 4.0, 8.0])
+
+
+class FixedPlanner:
+    """Always the same command (a planner stand-in with a known decision)."""
+
+    def __init__(self, command: Command):
+        self.command = command
+
+    def reset(self, seed=None):
+        pass
+
+    def plan(self, observation, feedback):
+        return Decision(self.command, rationale="test")
+
+
+@pytest.fixture(scope="module")
+def builder():
+    return highway_builder(num_samples=512)
+
+
+def _clear_around(adapter, lane: int, radius: float) -> None:
+    """Remove the NPCs of ``lane`` within ``radius`` of the ego (a constructed scene)."""
+    env = adapter.unwrapped
+    ego = env.vehicle
+    for v in list(env.road.vehicles):
+        if v is ego:
+            continue
+        if v.lane_index[2] == lane and abs(v.position[0] - ego.position[0]) < radius:
+            env.road.vehicles.remove(v)
+
+
+def _place(adapter, dx: float, lane: int, speed: float):
+    """Move one NPC to ``dx`` metres from the ego in ``lane`` at ``speed``."""
+    env = adapter.unwrapped
+    ego = env.vehicle
+    npc = next(v for v in env.road.vehicles if v is not ego)
+    npc.position = np.array([ego.position[0] + dx, 4.0 * lane])
+    npc.heading = 0.0
+    npc.speed = speed
+    npc.lane_index = env.road.network.get_closest_lane_index(npc.position, npc.heading)
+    npc.lane = env.road.network.get_lane(npc.lane_index)
+    npc.target_lane_index = npc.lane_index
+    npc.target_speed = speed
+    return npc
+
+
+def test_idle_in_congestion_without_collision(builder):
+    adapter = HighwayAdapter(HighwayConfig())
+    log = run_episode(adapter, FixedPlanner(Command.IDLE), builder,
+                      LoopConfig(max_steps=100), seed=3)
+    m = summarize(log, LANES, 100)
+    assert m["steps"] == 100 and not m["collision"] and not m["offroad"]
+    assert m["min_front_gap_m"] > 0.0
+    # Seed 3 starts 7.6 m behind a leader that brakes hard: braking at the limit is not
+    # enough, and the controller evades into the free lane 0. Any such move must be safe.
+    assert all(e["safe"] for e in m["lane_change_events"])
+    # Cadence: a plan at t = 0, then after the iOCP steps plus 30 control steps.
+    status = log.arrays()["status"]
+    plans = [d.step for d in log.decisions]
+    assert plans[0] == 0 and len(plans) >= 3
+    for a, b in zip(plans, plans[1:], strict=False):
+        assert int(np.sum(status[a:b] != 1)) == 30
+
+
+def _lane_change_scene(seed: int, gap_car_dx: float | None):
+    adapter = HighwayAdapter(HighwayConfig(initial_lane=1, vehicles_count=20, n_behind=5))
+    obs = adapter.reset(seed)
+    _clear_around(adapter, lane=0, radius=60.0)
+    _clear_around(adapter, lane=1, radius=30.0)
+    if gap_car_dx is not None:
+        _place(adapter, gap_car_dx, lane=0, speed=float(obs.ego[3]))
+    return adapter
+
+
+def _drive(adapter, builder, command, steps):
+    obs = adapter.observe()
+    builder.reset(obs)
+    reports = []
+    for _ in range(steps):
+        u, rep = builder.step(obs, command)
+        reports.append(rep)
+        obs, info = adapter.step(float(u[0]), float(u[1]))
+        assert not info.crashed
+        if info.done:
+            break
+    return obs, reports
+
+
+def test_lane_change_into_open_gap_completes(builder):
+    adapter = _lane_change_scene(seed=1, gap_car_dx=None)
+    obs, reports = _drive(adapter, builder, Command.LANE_LEFT, 80)
+    assert reports[0].status is SwitchStatus.FEASIBLE
+    done_at = next(i for i, r in enumerate(reports) if r.task.lane == 0 and not r.task.is_lane_change)
+    assert done_at * adapter.dt < 3.0  # reached the target lane within 3 s
+    assert abs(obs.ego[1] - 0.0) < 0.5
+    assert builder.stats.completed == 1
+
+
+def test_lane_change_into_closed_gap_is_assisted_or_rejected_never_unsafe(builder):
+    # A car alongside in the target lane at the ego's speed: the gap is closed now.
+    adapter = _lane_change_scene(seed=1, gap_car_dx=1.0)
+    ys, gaps = [], []
+    obs = adapter.observe()
+    builder.reset(obs)
+    statuses = []
+    for _ in range(70):
+        u, rep = builder.step(obs, Command.LANE_LEFT)
+        statuses.append(rep.status)
+        obs, info = adapter.step(float(u[0]), float(u[1]))
+        assert not info.crashed
+        ys.append(obs.ego[1])
+        from mpcbuilder.envs.gaps import lane_gaps
+
+        gaps.append(lane_gaps(obs, 0).min_gap)
+    assert statuses[0] is SwitchStatus.ASSISTED
+    assert SwitchStatus.REJECTED in statuses or builder.stats.assisted == 1
+    # Never in the target lane while its gap is closed.
+    for y, g in zip(ys, gaps, strict=True):
+        if y < 2.0:  # the ego's centre is in lane 0
+            assert g >= 0.0
+
+
+def test_demo_runs_end_to_end(tmp_path):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "highway_demo.py"
+    spec = importlib.util.spec_from_file_location("highway_demo", path)
+    demo = importlib.util.module_from_spec(spec)
+    sys.modules["highway_demo"] = demo
+    spec.loader.exec_module(demo)
+    summaries = demo.main(["--steps", "60", "--out", str(tmp_path), "--frame-every", "3",
+                           "--samples", "512"])
+    summary = json.loads((tmp_path / "episode_0.json").read_text())
+    assert summary == json.loads(json.dumps(demo._clean(summaries[0])))
+    assert summary["seed"] == 0 and summary["steps"] == 60 and summary["planner"] == "offline"
+    # Success is judged over the run's own length (here 3 s, as asked with --steps).
+    assert summary["success"] is True and summary["sim_time_s"] == pytest.approx(3.0)
+    assert summary["collision"] is False
+    assert summary["planning_steps"] >= 2
+    assert 20.0 < summary["travel_distance_m"] < 60 * 0.05 * 40.0
+    lat = summary["controller_latency_ms"]
+    assert 0.0 < lat["p50"] <= lat["p90"] <= lat["p99"] <= lat["max"]
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(tmp_path / "episode_0.gif")
+    assert len(frames) == 20 and frames[0].shape[:2] == (200, 800)
+    assert np.mean(frames[0][..., :3]) > 20  # not the black frames of SDL_VIDEODRIVER=dummy
+    assert (tmp_path / "episode_0.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "summary.json").read_text())[0]["seed"] == 0
