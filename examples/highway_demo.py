@@ -57,32 +57,61 @@ def make_planner(args):
 
     if args.planner == "openai":
         return factory(
-            "openai", base_url=args.base_url, model=args.model, api_key_env=args.api_key_env,
-            safety=not args.no_safety_instruction, record=args.record,
+            "openai",
+            base_url=args.base_url,
+            model=args.model,
+            api_key_env=args.api_key_env,
+            safety=not args.no_safety_instruction,
+            record=args.record,
+            vision=not args.text_only,
         )
     if args.planner == "replay":
         if not args.recording:
             sys.exit("--planner replay needs --recording FILE")
-        return factory("replay", recording=args.recording)
+        return factory(
+            "replay",
+            recording=args.recording,
+            safety=not args.no_safety_instruction,
+            vision=not args.text_only,
+        )
     sys.exit(f"unknown planner {args.planner!r}")
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
     p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)")
+    p.add_argument(
+        "--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)"
+    )
     p.add_argument("--planner", choices=("offline", "openai", "replay"), default="offline")
     p.add_argument("--base-url", default="https://api.openai.com/v1")
     p.add_argument("--model", default="gpt-4o")
-    p.add_argument("--api-key-env", default="OPENAI_API_KEY", help="name of the env var holding the key")
+    p.add_argument(
+        "--api-key-env", default="OPENAI_API_KEY", help="name of the env var holding the key"
+    )
     p.add_argument("--record", default=None, help="record LLM requests/responses to this JSONL")
     p.add_argument("--recording", default=None, help="JSONL to replay (--planner replay)")
     p.add_argument("--no-safety-instruction", action="store_true")
+    p.add_argument("--text-only", action="store_true", help="send no BEV image to an LLM planner")
     p.add_argument("--samples", type=int, default=1024, help="MPPI samples K")
     p.add_argument("--no-render", action="store_true", help="no GIF (faster)")
     p.add_argument("--frame-every", type=int, default=2, help="render every n-th control step")
     p.add_argument("--out", default=None, help="output folder (default runs/demo-<time>)")
+    p.add_argument(
+        "--no-warmup",
+        action="store_true",
+        help="compile structures when first met instead of before the episode "
+        "(the first steps of each new structure then show the compile time)",
+    )
+    p.add_argument(
+        "--compile-cache",
+        default=None,
+        metavar="DIR",
+        help="persistent JAX compilation cache: a second run starts warm",
+    )
     return p.parse_args(argv)
 
 
@@ -96,13 +125,26 @@ def main(argv=None) -> list[dict]:
     from mpcbuilder.envs.metrics import summarize
     from mpcbuilder.envs.render import annotate, plot_episode, write_animation
 
+    if args.compile_cache:
+        from mpcbuilder import enable_persistent_cache
+
+        enable_persistent_cache(args.compile_cache)
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"writing to {out.resolve()}")
     render = not args.no_render
-    adapter = HighwayAdapter(HighwayConfig(render=render))
+    vision = args.planner != "offline" and not args.text_only
+    adapter = HighwayAdapter(HighwayConfig(render=render or vision))
     planner = make_planner(args)
     builder = highway_builder(num_samples=args.samples)
+    if not args.no_warmup:
+        t0 = time.perf_counter()
+        builder.reset(adapter.reset(args.seed))
+        n = builder.warmup(adapter.observe())
+        print(
+            f"compiled {n} control-step structures in {time.perf_counter() - t0:.1f} s "
+            "(once per process; --compile-cache DIR keeps them across runs)"
+        )
     n_steps = adapter.n_steps if args.steps is None else min(args.steps, adapter.n_steps)
     summaries = []
     for ep in range(args.episodes):
@@ -127,34 +169,48 @@ def main(argv=None) -> list[dict]:
                 lines.append(last.rationale[:52])
             frame = adapter.render()
             # The path was predicted from the state before this step; the frame is after it.
-            frames.append(annotate(frame, adapter.pixel_transform(), report.path, lines,
-                                   report.status.value))
+            frames.append(
+                annotate(frame, adapter.pixel_transform(), report.path, lines, report.status.value)
+            )
 
         with tqdm(total=n_steps, desc=f"episode seed {seed}", unit="step", leave=True) as bar:
             log = run_episode(
-                adapter, planner, builder, LoopConfig(method="mpcbuilder", max_steps=n_steps),
-                seed=seed, on_step=on_step, progress=lambda k: bar.update(k - bar.n),
+                adapter,
+                planner,
+                builder,
+                LoopConfig(method="mpcbuilder", max_steps=n_steps, image_for_planner=vision),
+                seed=seed,
+                on_step=on_step,
+                progress=lambda k: bar.update(k - bar.n),
             )
         lanes = np.asarray([4.0 * i for i in range(adapter.config.lanes)])
         summary = summarize(log, lanes, n_steps)
         summary["planner"] = args.planner
         summaries.append(summary)
         stem = out / f"episode_{seed}"
-        (stem.with_suffix(".json")).write_text(json.dumps(_clean(summary), indent=2, default=_json_default))
-        plot_episode(log, lanes, stem.with_suffix(".png"),
-                     title=f"LVLM-MPCBuilder, seed {seed}, planner {args.planner}")
+        (stem.with_suffix(".json")).write_text(
+            json.dumps(_clean(summary), indent=2, default=_json_default)
+        )
+        plot_episode(
+            log,
+            lanes,
+            stem.with_suffix(".png"),
+            title=f"LVLM-MPCBuilder, seed {seed}, planner {args.planner}",
+        )
         if frames:
             anim = write_animation(frames, stem.with_suffix(".gif"), fps=20.0 / args.frame_every)
             print(f"  animation: {anim}")
-        lat = summary["controller_latency_ms"]
+        lat, m = summary["controller_latency_ms"], summary
         print(
-            f"  seed {seed}: success={summary['success']} distance={summary['travel_distance_m']:.0f} m "
-            f"LC decisions={summary['lane_change_decisions']} executed={summary['lane_changes_executed']} "
-            f"safe={summary['safe_lane_changes']} assisted={summary['assisted']} "
-            f"rejected={summary['rejected']} step latency p50={lat.get('p50', float('nan')):.2f} ms "
-            f"p99={lat.get('p99', float('nan')):.2f} ms wall={summary['wall_s']:.1f} s"
+            f"  seed {seed}: success={m['success']} distance={m['travel_distance_m']:.0f} m "
+            f"LC decisions={m['lane_change_decisions']} executed={m['lane_changes_executed']} "
+            f"safe={m['safe_lane_changes']} assisted={m['assisted']} rejected={m['rejected']} "
+            f"step latency p50={lat.get('p50', float('nan')):.2f} ms "
+            f"p99={lat.get('p99', float('nan')):.2f} ms wall={m['wall_s']:.1f} s"
         )
-    (out / "summary.json").write_text(json.dumps(_clean(summaries), indent=2, default=_json_default))
+    (out / "summary.json").write_text(
+        json.dumps(_clean(summaries), indent=2, default=_json_default)
+    )
     adapter.close()
     return summaries
 

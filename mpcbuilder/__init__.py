@@ -10,7 +10,7 @@ from mpcbuilder.commands import Command
 from mpcbuilder.compose import Composite, CompositionError, compose
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.iocp import Intermediate, iocp
-from mpcbuilder.jit_cache import StructureCache
+from mpcbuilder.jit_cache import StructureCache, enable_persistent_cache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
 from mpcbuilder.primitive import Empty, Primitive, Stage
 from mpcbuilder.report import Feedback, SwitchStatus, Violation
@@ -45,6 +45,7 @@ __all__ = [
     "Violation",
     "check_feasibility",
     "convert_fields",
+    "enable_persistent_cache",
     "compose",
     "iocp",
     "pytree_dataclass",

@@ -76,9 +76,7 @@ class HighwayAssigner:
 
     def assign(self, task: Task, obs: Observation) -> Assignment:
         """Select and parameterise the primitives for ``task`` now."""
-        return Assignment(
-            self.lateral(task, obs), self.longitudinal(obs), (self.safety(obs),)
-        )
+        return Assignment(self.lateral(task, obs), self.longitudinal(obs), (self.safety(obs),))
 
     def lateral(self, task: Task, obs: Observation) -> Primitive:
         y_ref = float(obs.lane_centers[task.lane])

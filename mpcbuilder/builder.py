@@ -162,6 +162,51 @@ class MPCBuilder:
         """Feedback about the last command request, for the planner."""
         return self._feedback
 
+    def warmup(self, obs: Observation) -> int:
+        """Compile ahead of time every structure the highway tasks can produce.
+
+        For the road of ``obs``: lane keep and lane change, each with constant speed and
+        with ACC, and every (previous, target) pair of them the switcher can meet. Takes
+        a few seconds per structure; afterwards no control step compiles. Does not change
+        the builder's state.
+
+        Returns:
+          The number of compilations it triggered.
+        """
+        before = self.compilations
+        lane = obs.n_lanes // 2
+        y = float(obs.lane_centers[lane])
+        ego = np.array([0.0, y, 0.0, 25.0])
+        keep = Task.keep(lane)
+        change = resolve(Command.LANE_LEFT if lane > 0 else Command.LANE_RIGHT, lane, obs.n_lanes)
+        scenes = (  # a leader close ahead (ACC) and an empty road (CS)
+            dataclasses.replace(obs, ego=ego, vehicles=np.array([[15.0, y, 20.0, 0.0]])),
+            dataclasses.replace(obs, ego=ego, vehicles=np.zeros((0, 4))),
+        )
+        pairs = [(keep, keep), (keep, change), (change, change), (change, keep)]
+        if not self.use_switcher:
+            pairs = [(t, t) for t in (keep, change)]
+        for scene in scenes:
+            ocps = {t: self.composer(self.assigner.assign(t, scene)) for t in (keep, change)}
+            state = self.solver.init(ocps[keep], 0)
+            x0 = dict(zip(("x", "y", "theta", "v"), scene.ego.astype(np.float32), strict=True))
+            for prev, target in pairs:
+                if self.use_switcher:
+                    args = (
+                        self.solver.params,
+                        ocps[prev],
+                        ocps[target],
+                        self.rho,
+                        state,
+                        np.int32(0),
+                        np.int32(self.n_max),
+                        x0,
+                    )
+                else:
+                    args = (self.solver.params, ocps[target], state, x0)
+                np.asarray(self._step(*args).u)
+        return self.compilations - before
+
     # ----- commands --------------------------------------------------------------------
     def request(self, command: Command, obs: Observation) -> None:
         """A new command from the planner (resolved against the committed lane)."""
@@ -192,7 +237,9 @@ class MPCBuilder:
         self._target = task
 
     # ----- control ---------------------------------------------------------------------
-    def step(self, obs: Observation, command: Command | None = None) -> tuple[np.ndarray, StepReport]:
+    def step(
+        self, obs: Observation, command: Command | None = None
+    ) -> tuple[np.ndarray, StepReport]:
         """One control step. ``command`` is a request when it differs from the last one.
 
         Returns:
@@ -208,8 +255,14 @@ class MPCBuilder:
         if self.use_switcher:
             prev_ocp = self.composer(self.assigner.assign(self._task, obs))
             out = self._step(
-                params, prev_ocp, target_ocp, self.rho, self._solver_state,
-                np.int32(self._n_iocp), np.int32(self.n_max), x0,
+                params,
+                prev_ocp,
+                target_ocp,
+                self.rho,
+                self._solver_state,
+                np.int32(self._n_iocp),
+                np.int32(self.n_max),
+                x0,
             )
         else:
             out = self._step(params, target_ocp, self._solver_state, x0)

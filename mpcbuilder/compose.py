@@ -150,4 +150,3 @@ def _check(members: tuple[Primitive, ...]) -> None:
     inputs = {p.name: p.input_names for p in members if p.input_names is not None}
     if len(set(inputs.values())) > 1:
         raise CompositionError(f"primitives disagree on the input space: {inputs}")
-

@@ -74,3 +74,29 @@ class StructureCache:
 
     def clear(self) -> None:
         self._cache.clear()
+
+
+def enable_persistent_cache(path: str | None = None) -> str:
+    """Opt in to JAX's persistent compilation cache, so a second process starts warm.
+
+    Args:
+      path: cache directory; default ``$MPCBUILDER_COMPILE_CACHE`` or
+        ``~/.cache/mpcbuilder/jax``.
+
+    Returns:
+      The directory used.
+    """
+    import os
+
+    path = (
+        path
+        or os.environ.get("MPCBUILDER_COMPILE_CACHE")
+        or os.path.expanduser("~/.cache/mpcbuilder/jax")
+    )
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    # Cache every program: a control step compiles in about a second, under JAX's default
+    # threshold, yet that second is what a fresh process wants to skip.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path

@@ -248,4 +248,3 @@ class OCP:
 def shift(us: Array) -> Array:
     """Warm start: drop the first input and repeat the last, ``û(k+1 | t-1)``."""
     return jnp.concatenate([us[1:], us[-1:]], axis=0)
-

@@ -115,6 +115,4 @@ def direct_step(
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
     result, state = solver_step(params, target, solver_state, x0)
     zero = jnp.zeros((), jnp.int32)
-    return SwitchedStep(
-        result.u, zero, zero, feas, ego_path(result.trajectory), result.cost, state
-    )
+    return SwitchedStep(result.u, zero, zero, feas, ego_path(result.trajectory), result.cost, state)

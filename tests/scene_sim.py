@@ -38,7 +38,9 @@ class SceneSim:
 
     def step(self, u) -> Observation:
         self.ego = kbm_step(self.ego, np.asarray(u, float), self.dt)
-        self.vehicles = self.vehicles + np.c_[self.vehicles[:, 2:] * self.dt, 0 * self.vehicles[:, 2:]]
+        self.vehicles = (
+            self.vehicles + np.c_[self.vehicles[:, 2:] * self.dt, 0 * self.vehicles[:, 2:]]
+        )
         self.t += self.dt
         return self.obs()
 

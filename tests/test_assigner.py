@@ -56,13 +56,17 @@ def test_no_lane_left_of_lane_zero_and_right_of_last():
 @pytest.mark.parametrize("n_vehicles", [0, 3, 10])
 def test_slot_filling_and_mask(n_vehicles):
     rng = np.random.default_rng(n_vehicles)
-    veh = np.c_[rng.uniform(-40, 40, n_vehicles), rng.choice(LANES, n_vehicles),
-                rng.uniform(20, 25, n_vehicles), np.zeros(n_vehicles)]
+    veh = np.c_[
+        rng.uniform(-40, 40, n_vehicles),
+        rng.choice(LANES, n_vehicles),
+        rng.uniform(20, 25, n_vehicles),
+        np.zeros(n_vehicles),
+    ]
     pv = HighwayAssigner().safety(obs_with(veh))
     assert pv.n_slots == 6
     active = np.asarray(pv.active)
     assert active.sum() == min(n_vehicles, 6)
-    assert active[: active.sum()].all() and not active[active.sum():].any()  # packed first
+    assert active[: active.sum()].all() and not active[active.sum() :].any()  # packed first
     if n_vehicles:
         d = np.hypot(veh[:, 0], veh[:, 1] - 4.0)
         nearest = np.sort(d)[: min(n_vehicles, 6)]
@@ -71,7 +75,9 @@ def test_slot_filling_and_mask(n_vehicles):
 
 
 def test_vehicles_beyond_perception_range_are_ignored():
-    pv = HighwayAssigner(perception_range=50.0).safety(obs_with([(49.0, 4.0, 20, 0), (51.0, 4.0, 20, 0)]))
+    pv = HighwayAssigner(perception_range=50.0).safety(
+        obs_with([(49.0, 4.0, 20, 0), (51.0, 4.0, 20, 0)])
+    )
     assert np.asarray(pv.active).sum() == 1
 
 

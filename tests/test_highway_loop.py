@@ -13,7 +13,7 @@ from mpcbuilder import Command, SwitchStatus  # noqa: E402
 from mpcbuilder.envs import HighwayAdapter, HighwayConfig  # noqa: E402
 from mpcbuilder.envs.episode import LoopConfig, run_episode  # noqa: E402
 from mpcbuilder.envs.highway_setup import highway_builder  # noqa: E402
-from mpcbuilder.envs.metrics import lane_change_events, summarize  # noqa: E402
+from mpcbuilder.envs.metrics import summarize  # noqa: E402
 from planner.base import Decision  # noqa: E402
 
 LANES = np.array([0.0, 4.0, 8.0])
@@ -65,8 +65,9 @@ def _place(adapter, dx: float, lane: int, speed: float):
 
 def test_idle_in_congestion_without_collision(builder):
     adapter = HighwayAdapter(HighwayConfig())
-    log = run_episode(adapter, FixedPlanner(Command.IDLE), builder,
-                      LoopConfig(max_steps=100), seed=3)
+    log = run_episode(
+        adapter, FixedPlanner(Command.IDLE), builder, LoopConfig(max_steps=100), seed=3
+    )
     m = summarize(log, LANES, 100)
     assert m["steps"] == 100 and not m["collision"] and not m["offroad"]
     assert m["min_front_gap_m"] > 0.0
@@ -109,7 +110,9 @@ def test_lane_change_into_open_gap_completes(builder):
     adapter = _lane_change_scene(seed=1, gap_car_dx=None)
     obs, reports = _drive(adapter, builder, Command.LANE_LEFT, 80)
     assert reports[0].status is SwitchStatus.FEASIBLE
-    done_at = next(i for i, r in enumerate(reports) if r.task.lane == 0 and not r.task.is_lane_change)
+    done_at = next(
+        i for i, r in enumerate(reports) if r.task.lane == 0 and not r.task.is_lane_change
+    )
     assert done_at * adapter.dt < 3.0  # reached the target lane within 3 s
     assert abs(obs.ego[1] - 0.0) < 0.5
     assert builder.stats.completed == 1
@@ -149,8 +152,19 @@ def test_demo_runs_end_to_end(tmp_path):
     demo = importlib.util.module_from_spec(spec)
     sys.modules["highway_demo"] = demo
     spec.loader.exec_module(demo)
-    summaries = demo.main(["--steps", "60", "--out", str(tmp_path), "--frame-every", "3",
-                           "--samples", "512"])
+    summaries = demo.main(
+        [
+            "--steps",
+            "60",
+            "--out",
+            str(tmp_path),
+            "--frame-every",
+            "3",
+            "--samples",
+            "512",
+            "--no-warmup",
+        ]
+    )
     summary = json.loads((tmp_path / "episode_0.json").read_text())
     assert summary == json.loads(json.dumps(demo._clean(summaries[0])))
     assert summary["seed"] == 0 and summary["steps"] == 60 and summary["planner"] == "offline"

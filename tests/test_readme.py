@@ -22,7 +22,9 @@ def test_readme_example_runs_and_prints_what_it_claims():
 def test_readme_starts_with_the_two_commands():
     text = README.read_text()
     first_block = re.search(r"```bash\n(.*?)```", text, re.S).group(1).splitlines()
-    assert first_block[0].startswith('pip install -e ".[highway,llm]" && python examples/highway_demo.py')
+    assert first_block[0].startswith(
+        'pip install -e ".[highway,llm]" && python examples/highway_demo.py'
+    )
     assert first_block[1].startswith('pip install -e ".[dev]" && python -m pytest')
     ci = (README.parent / ".ci" / "run").read_text()
     assert 'pip install -e ".[dev]"' in ci and "python -m pytest" in ci

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mpcbuilder import Command, MPPI, SwitchStatus, check_feasibility
+from mpcbuilder import MPPI, Command, SwitchStatus, check_feasibility
 from mpcbuilder.builder import MPCBuilder
 from mpcbuilder.switcher import Mode, switch
 from mpcbuilder.tasks import Task
@@ -150,3 +150,18 @@ def test_numbers_never_recompile_structures_compile_once():
     b.step(sim.obs())
     b.step(sim.obs())
     assert b.compilations == 2
+
+
+def test_warmup_compiles_every_structure_once():
+    sim = SceneSim([0, 4, 0, 25], [[30, 4, 22, 0]])
+    b = make_builder(share_cache=False)
+    b.reset(sim.obs())
+    assert b.warmup(sim.obs()) == 8  # {LK, LC}^2 pairs x {CS, ACC}
+    assert b.warmup(sim.obs()) == 0
+    rng = np.random.default_rng(1)
+    for command in [Command.IDLE, Command.LANE_LEFT, Command.IDLE, Command.LANE_RIGHT]:
+        for _ in range(5):
+            sim.vehicles[:, 0] += rng.normal(0, 1.0, len(sim.vehicles))
+            u, _ = b.step(sim.obs(), command)
+            sim.step(u)
+    assert b.compilations == 8  # nothing compiled while driving

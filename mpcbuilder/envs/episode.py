@@ -85,7 +85,9 @@ class EpisodeLog:
     lane: list[int] = dataclasses.field(default_factory=list)
     task_lane: list[int] = dataclasses.field(default_factory=list)
     command: list[str] = dataclasses.field(default_factory=list)
-    status: list[int] = dataclasses.field(default_factory=list)  # 0 feasible, 1 assisted, 2 rejected
+    status: list[int] = dataclasses.field(
+        default_factory=list
+    )  # 0 feasible, 1 assisted, 2 rejected
     gaps: list[np.ndarray] = dataclasses.field(default_factory=list)  # (lanes, 2) front/rear
     ttc: list[float] = dataclasses.field(default_factory=list)
     latency_s: list[float] = dataclasses.field(default_factory=list)

@@ -50,9 +50,7 @@ def highway_assigner(
             d_acc=20.0 if literal else d_acc,
             time_gap=0.0 if literal else time_gap,
         ),
-        vehicles=SurroundingVehicles(
-            n_slots=n_slots, shape="euclidean" if literal else "ellipse"
-        ),
+        vehicles=SurroundingVehicles(n_slots=n_slots, shape="euclidean" if literal else "ellipse"),
     )
 
 

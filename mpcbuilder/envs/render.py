@@ -74,14 +74,32 @@ def plot_episode(log: EpisodeLog, lane_centers: np.ndarray, path: Path, title: s
     for code, name in ((1, "assisted"), (2, "rejected")):
         mask = st == code
         if mask.any():
-            ax_y.scatter(t[:n][mask], ego[:n, 1][mask], s=6, color=np.array(_STATUS_COLOUR[name]) / 255,
-                         label=f"switcher: {name}", zorder=3)
+            ax_y.scatter(
+                t[:n][mask],
+                ego[:n, 1][mask],
+                s=6,
+                color=np.array(_STATUS_COLOUR[name]) / 255,
+                label=f"switcher: {name}",
+                zorder=3,
+            )
     for d in log.decisions:
         if d.command != "IDLE":
-            ax_y.axvline(d.time, color="tab:blue" if not d.unsafe_at_decision else "tab:red",
-                         lw=0.8, ls="--", alpha=0.7)
-            ax_y.text(d.time, lane_centers[-1] + 1.2, d.command.replace("LANE_", ""), fontsize=6,
-                      rotation=90, va="bottom", ha="center")
+            ax_y.axvline(
+                d.time,
+                color="tab:blue" if not d.unsafe_at_decision else "tab:red",
+                lw=0.8,
+                ls="--",
+                alpha=0.7,
+            )
+            ax_y.text(
+                d.time,
+                lane_centers[-1] + 1.2,
+                d.command.replace("LANE_", ""),
+                fontsize=6,
+                rotation=90,
+                va="bottom",
+                ha="center",
+            )
     ax_y.set_ylabel("y [m] (lane 0 on top)")
     ax_y.invert_yaxis()
     ax_y.legend(loc="lower right", fontsize=7)

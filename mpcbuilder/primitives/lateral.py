@@ -137,8 +137,17 @@ class LaneChange(Primitive):
             object.__setattr__(self, "gap_active", np.zeros((self.n_gap,), bool))
         convert_fields(
             self,
-            ("y_ref", "gap_x", "gap_v", "d_safe_lc", "weights", "y_min", "y_max",
-             "delta_min", "delta_max"),
+            (
+                "y_ref",
+                "gap_x",
+                "gap_v",
+                "d_safe_lc",
+                "weights",
+                "y_min",
+                "y_max",
+                "delta_min",
+                "delta_max",
+            ),
             bools=("gap_active",),
         )
         cls = type(self).__name__

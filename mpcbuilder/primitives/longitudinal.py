@@ -102,8 +102,17 @@ class AdaptiveCruise(Primitive):
     def __post_init__(self) -> None:
         convert_fields(
             self,
-            ("x_lead", "v_lead", "d_acc", "time_gap", "d_safe_acc", "brake_decel", "weights",
-             "a_min", "a_max"),
+            (
+                "x_lead",
+                "v_lead",
+                "d_acc",
+                "time_gap",
+                "d_safe_acc",
+                "brake_decel",
+                "weights",
+                "a_min",
+                "a_max",
+            ),
         )
         check_shape(type(self).__name__, "weights", self.weights, (3,))
 
