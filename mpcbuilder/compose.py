@@ -68,6 +68,12 @@ class Composite(Primitive):
             out.update(p.initial_state())
         return out
 
+    def initial_state_from(self, x0) -> dict[str, Array]:
+        out: dict[str, Array] = {}
+        for p in self.members:  # per member, so a missing state names its owner
+            out.update(p.initial_state_from(x0))
+        return out
+
     def dynamics(self, x: State, u: Array) -> dict[str, Array]:
         out: dict[str, Array] = {}
         for p in self.members:
@@ -85,6 +91,9 @@ class Composite(Primitive):
 
     def equality(self, s: Stage) -> Array:
         return _concat([p.equality(s) for p in self.members])
+
+    def constraint_groups(self, s: Stage) -> list[tuple[Array, Array]]:
+        return [grp for p in self.members for grp in p.constraint_groups(s)]
 
 
 def _concat(vs: list[Array]) -> Array:

@@ -5,7 +5,8 @@ input), the dynamics ``f_A × f_B``, the constraints of ``prev`` only, and the c
 
     J_A(x_A) + Σ_k [ρ_g Σ max(0, g_B(x_B))² + ρ_h ||h_B(x_B)||²]   (+ J_B(x_B) if asked).
 
-So it keeps the previous task's guarantees while pulling the state towards the target's
+(the penalty over ``k = 0..N-1``, as in Algorithm 1; the costs over ``k = 0..N``). So it
+keeps the previous task's guarantees while pulling the state towards the target's
 feasible set; reverting to ``prev`` is feasible whenever the iOCP was, because the
 constraints are the same.
 """
@@ -13,6 +14,8 @@ constraints are the same.
 from __future__ import annotations
 
 from collections.abc import Mapping
+
+import jax.numpy as jnp
 
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
 from mpcbuilder.ocp import OCP
@@ -103,7 +106,9 @@ class Intermediate(Primitive):
 
     def cost(self, s: Stage) -> Array:
         s_a, s_b = self.split(s)
-        j = self.prev.cost(s_a) + self.penalty(s_b)
+        # Algorithm 1, line 8: the penalty is summed over k = 0..N-1, not at the terminal
+        # stage. jnp.where, because a Stage passed through jit carries `terminal` traced.
+        j = self.prev.cost(s_a) + jnp.where(s.terminal, 0.0, self.penalty(s_b))
         if self.include_target_cost:
             j = j + self.target.cost(s_b)
         return j
@@ -113,6 +118,9 @@ class Intermediate(Primitive):
 
     def equality(self, s: Stage) -> Array:
         return self.prev.equality(self.split(s)[0])
+
+    def constraint_groups(self, s: Stage) -> list[tuple[Array, Array]]:
+        return self.prev.constraint_groups(self.split(s)[0])
 
 
 def iocp(

@@ -8,8 +8,9 @@ composite dynamics out with forward Euler, ``x_{k+1} = x_k + f(x_k, u_k) Δτ``,
 * the terminal stage ``k = N`` sees ``x_N`` with the last input held (zero-order hold), so
   its rate terms vanish.
 
-The MPPI stage cost ``C_k = J_k + μ (1[g_k > 0] + 1[h_k ≠ 0])`` is :meth:`OCP.mppi_cost`,
-parameterised by a :class:`Penalty`.
+The MPPI stage cost ``C_k = J_k + μ (1[g_k > 0] + 1[h_k ≠ 0])`` is
+:meth:`OCP.mppi_stage_cost`, parameterised by a :class:`Penalty`; :meth:`OCP.mppi_cost`
+sums it over one input sequence and :meth:`OCP.mppi_costs` over K of them at once.
 """
 
 from __future__ import annotations
@@ -20,12 +21,14 @@ from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mpcbuilder._pytree import (
     DTYPE,
     as_float,
     check_shape,
     convert_fields,
+    is_concrete,
     pytree_dataclass,
     static,
 )
@@ -51,7 +54,9 @@ class Penalty:
       mu: indicator weight μ, default 100 (the paper's value).
       quadratic: weight of the smooth shaping term, default 0 (the paper's form). The
         highway loop uses a small positive value: with indicators only, every sample pays
-        the same μ once a violation is unavoidable and MPPI has no direction.
+        the same μ once a violation is unavoidable and MPPI has no direction. Whether the
+        term exists is structure (decided at construction from ``quadratic != 0``); its
+        weight is a traced number, so 1.0 → 2.0 does not recompile, 0 → 1.0 does.
       h_tol: tolerance of the equality indicator, default 1e-3.
       count: ``"each"`` or ``"any"`` (static).
     """
@@ -60,21 +65,41 @@ class Penalty:
     quadratic: Array = 0.0
     h_tol: Array = 1e-3
     count: Literal["each", "any"] = static("each")
+    shaped: bool | None = static(None)
 
     def __post_init__(self) -> None:
         if self.count not in ("each", "any"):
             raise ValueError(f"count must be 'each' or 'any', got {self.count!r}")
+        if self.shaped is None:
+            q = self.quadratic
+            shaped = not (isinstance(q, (int, float)) and q == 0) and not (
+                is_concrete(q) and not np.any(np.asarray(q))
+            )
+            object.__setattr__(self, "shaped", bool(shaped))
         convert_fields(self, ("mu", "quadratic", "h_tol"))
 
     def __call__(self, g: Array, h: Array) -> Array:
+        """The penalty of one constraint group (vectors ``g`` and ``h``)."""
         g_viol = (g > 0).astype(DTYPE)
         h_viol = (jnp.abs(h) > self.h_tol).astype(DTYPE)
         if self.count == "any":
             n = jnp.max(g_viol, initial=0.0) + jnp.max(h_viol, initial=0.0)
         else:
             n = jnp.sum(g_viol) + jnp.sum(h_viol)
-        smooth = jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h)
-        return self.mu * n + self.quadratic * smooth
+        out = self.mu * n
+        if self.shaped:
+            out = out + self.quadratic * (jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h))
+        return out
+
+    def of(self, model: Primitive, s: Stage) -> Array:
+        """The penalty of ``model`` at stage ``s``, summed over its constraint groups."""
+        if self.count == "any":  # one indicator over the whole vector
+            return self(model.inequality(s), model.equality(s))
+        total = jnp.zeros((), DTYPE)
+        for g, h in model.constraint_groups(s):
+            if g.size or h.size:
+                total = total + self(g, h)
+        return total
 
 
 class Trajectory(NamedTuple):
@@ -172,9 +197,11 @@ class OCP:
             out[name] = jnp.broadcast_to(jnp.asarray(as_float(values[name]), DTYPE), shape)
         return out
 
-    def clip(self, us: Array) -> Array:
-        """Clip an input sequence to U."""
-        return jnp.clip(us, self.u_min, self.u_max)
+    def clip(self, us: Array, axis: int = -1) -> Array:
+        """Clip inputs to U; ``axis`` is the input axis of ``us``."""
+        shape = [1] * jnp.ndim(us)
+        shape[axis] = -1
+        return jnp.clip(us, jnp.reshape(self.u_min, shape), jnp.reshape(self.u_max, shape))
 
     def scan(
         self,
@@ -192,21 +219,30 @@ class OCP:
         us = jnp.asarray(us, DTYPE)
         check_shape("rollout", "us", us, (self.horizon, self.n_u))
         u_prev = jnp.zeros_like(us[0]) if u_prev is None else jnp.asarray(u_prev, DTYPE)
-        model, dt = self.model, self.dt
 
         def body(carry, inputs):
             x, up = carry
-            u, k = inputs
-            dx = model.dynamics(x, u)
-            out = per_stage(Stage(x, u, up, dx, k * dt, dt))
-            x_next = {n: x[n] + dx[n] * dt if n in dx else x[n] for n in x}
+            u, t = inputs
+            x_next, out = self._stage(x, up, u, t, per_stage)
             return (x_next, u), out
 
-        ks = jnp.arange(self.horizon, dtype=DTYPE)
-        (x_n, u_last), outs = jax.lax.scan(body, (x0, u_prev), (us, ks))
-        dx_n = model.dynamics(x_n, u_last)
-        terminal = per_stage(Stage(x_n, u_last, u_last, dx_n, self.horizon * dt, dt))
+        (x_n, u_last), outs = jax.lax.scan(body, (x0, u_prev), (us, self._times()))
+        terminal = self._terminal(x_n, u_last, per_stage)
         return jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), outs, terminal)
+
+    def _times(self) -> Array:
+        return jnp.arange(self.horizon, dtype=DTYPE) * self.dt
+
+    def _stage(self, x, up, u, t, per_stage):
+        """One Euler step of one sample: ``(x_{k+1}, per_stage(stage_k))``."""
+        dx = self.model.dynamics(x, u)
+        out = per_stage(Stage(x, u, up, dx, t, self.dt))
+        x_next = {n: x[n] + dx[n] * self.dt if n in dx else x[n] for n in x}
+        return x_next, out
+
+    def _terminal(self, x, u_last, per_stage):
+        dx = self.model.dynamics(x, u_last)
+        return per_stage(Stage(x, u_last, u_last, dx, self.horizon * self.dt, self.dt, True))
 
     def rollout(self, x0: Mapping[str, Any], us: Array, u_prev: Array | None = None) -> Trajectory:
         """Rollout from ``x(t)`` (eq. 5) with states, stage costs and constraint residuals."""
@@ -222,6 +258,11 @@ class OCP:
         """``J_{0:N}`` of an input sequence."""
         return jnp.sum(self.scan(x0, us, u_prev, self.model.cost))
 
+    def mppi_stage_cost(self, s: Stage, penalty: Penalty | None = None) -> Array:
+        """``C_k = J_k + penalty(g_k, h_k)`` (paper eq. 14)."""
+        penalty = Penalty() if penalty is None else penalty
+        return self.model.cost(s) + penalty.of(self.model, s)
+
     def mppi_cost(
         self,
         x0: Mapping[str, Any],
@@ -229,14 +270,51 @@ class OCP:
         u_prev: Array | None = None,
         penalty: Penalty | None = None,
     ) -> Array:
-        """``Σ_k C_k`` with ``C_k = J_k + penalty(g_k, h_k)`` (paper eq. 14)."""
+        """``Σ_k C_k`` of one input sequence ``(N, n_u)``."""
         penalty = Penalty() if penalty is None else penalty
-        model = self.model
+        return jnp.sum(self.scan(x0, us, u_prev, lambda s: self.mppi_stage_cost(s, penalty)))
 
-        def per_stage(s: Stage):
-            return model.cost(s) + penalty(model.inequality(s), model.equality(s))
+    def mppi_costs(
+        self,
+        x0: Mapping[str, Any],
+        samples: Array,
+        u_prev: Array | None = None,
+        penalty: Penalty | None = None,
+    ) -> Array:
+        """``Σ_k C_k`` of K input sequences at once, ``samples`` shaped ``(N, n_u, K)``.
 
-        return jnp.sum(self.scan(x0, us, u_prev, per_stage))
+        Equal to ``vmap(mppi_cost)`` over the last axis, organised for speed: the scan
+        over the horizon is outside, the map over samples inside, with the sample axis
+        last, so every state component is one contiguous ``(K,)`` row per step and the
+        stage costs accumulate in the carry (measured in ``benchmarks``: about 3x faster
+        on XLA:CPU than mapping a per-sample scan over ``(K, N, n_u)`` samples).
+        """
+        penalty = Penalty() if penalty is None else penalty
+        samples = jnp.asarray(samples, DTYPE)
+        check_shape("mppi_costs", "samples", samples, (self.horizon, self.n_u, samples.shape[-1]))
+        k = samples.shape[-1]
+        x0 = self.initial_state(x0)
+        u_prev = jnp.zeros((self.n_u,), DTYPE) if u_prev is None else jnp.asarray(u_prev, DTYPE)
+        batch = lambda v: jnp.broadcast_to(v[..., None], (*jnp.shape(v), k))  # noqa: E731
+        stage_cost = lambda s: self.mppi_stage_cost(s, penalty)  # noqa: E731
+        step = jax.vmap(
+            lambda x, up, u, t: self._stage(x, up, u, t, stage_cost),
+            in_axes=(-1, -1, -1, None),
+            out_axes=-1,
+        )
+
+        def body(carry, inputs):
+            x, up, total = carry
+            u, t = inputs
+            x_next, c = step(x, up, u, t)
+            return (x_next, u, total + c), None
+
+        carry = (jax.tree.map(batch, x0), batch(u_prev), jnp.zeros((k,), DTYPE))
+        (x_n, u_last, total), _ = jax.lax.scan(body, carry, (samples, self._times()))
+        terminal = jax.vmap(
+            lambda x, u: self._terminal(x, u, stage_cost), in_axes=(-1, -1), out_axes=-1
+        )(x_n, u_last)
+        return total + terminal
 
     def replace(self, **changes: Any) -> OCP:
         """A copy with some fields changed (numbers or structure)."""

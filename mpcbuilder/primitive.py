@@ -44,6 +44,8 @@ class Stage(NamedTuple):
       dx: the composite state derivative ``f(x_k, u_k)``, one array per state name.
       t: time since the start of the horizon, ``k * dt``.
       dt: the discretisation step ``Delta tau``.
+      terminal: True at the terminal stage ``k = N``. A Python bool inside an OCP's rollout,
+        but a traced one when a Stage is passed through ``jit``: use ``jnp.where``.
     """
 
     x: State
@@ -52,6 +54,7 @@ class Stage(NamedTuple):
     dx: State
     t: Array
     dt: Array
+    terminal: bool = False
 
     def rate(self) -> Array:
         """The input rate ``(u_k - u_{k-1}) / dt`` (Table I's ``a_dot``, ``delta_dot``)."""
@@ -132,6 +135,12 @@ class Primitive:
     def equality(self, s: Stage) -> Array:
         """Equality constraints ``h_k``; feasible where every entry is ``== 0``."""
         return jnp.zeros((0,), DTYPE)
+
+    def constraint_groups(self, s: Stage) -> list[tuple[Array, Array]]:
+        """``(g, h)`` per leaf primitive. Penalties sum over groups instead of over one
+        concatenated vector: the same numbers, without materialising the concatenation
+        for every sample (which XLA:CPU fuses badly)."""
+        return [(self.inequality(s), self.equality(s))]
 
     # ----- algebra --------------------------------------------------------------------
     def __add__(self, other: Primitive) -> Composite:

@@ -2,8 +2,8 @@
 
 One step: shift the previous nominal input sequence (warm start), draw ``K`` Gaussian
 perturbations, clip the perturbed sequences to U, roll every sample out through the OCP
-(``vmap`` over samples, ``lax.scan`` over the horizon), score it with the MPPI cost
-``Σ_k C_k`` (:meth:`mpcbuilder.OCP.mppi_cost`), and average the samples with weights
+(``lax.scan`` over the horizon, ``vmap`` over samples inside it), score it with the MPPI
+cost ``Σ_k C_k`` (:meth:`mpcbuilder.OCP.mppi_costs`), and average the samples with weights
 ``exp(-(S - min S) / λ)``. Subtracting the minimum keeps the weights finite even when
 every sample is infeasible (all costs ≥ μ): the best sample always has weight 1.
 
@@ -125,26 +125,24 @@ def mppi_step(
     key, sub = jax.random.split(state.key)
     nominal = shift(state.nominal)
     n, m = nominal.shape
-    eps = jax.random.normal(sub, (params.num_samples, n, m), DTYPE) * params.noise_std
+    k = params.num_samples
+    # Samples are laid out (N, n_u, K), the sample axis last: see OCP.mppi_costs.
+    eps = jax.random.normal(sub, (n, m, k), DTYPE) * jnp.reshape(params.noise_std, (1, m, 1))
     if params.include_nominal:
-        eps = eps.at[0].set(0.0)
-    samples = ocp.clip(nominal[None] + eps)
+        eps = eps.at[:, :, 0].set(0.0)
+    samples = ocp.clip(nominal[:, :, None] + eps, axis=1)
     x0 = ocp.initial_state(x0)
-
-    def sample_cost(us: Array) -> Array:
-        return ocp.mppi_cost(x0, us, state.u_prev, params.penalty)
-
-    costs = jax.vmap(sample_cost)(samples)
+    costs = ocp.mppi_costs(x0, samples, state.u_prev, params.penalty)
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     best = jnp.min(costs)
-    w = _weights(costs - best, params.temperature, params.min_ess * params.num_samples)
-    new = jnp.tensordot(w, samples, axes=1)
+    w = _weights(costs - best, params.temperature, params.min_ess * k)
+    new = jnp.einsum("k,nmk->nm", w, samples)
     traj = ocp.rollout(x0, new, state.u_prev)
     result = MPPIResult(
         u=new[0],
         nominal=new,
         trajectory=traj,
-        cost=sample_cost(new),
+        cost=ocp.mppi_cost(x0, new, state.u_prev, params.penalty),
         min_cost=best,
         mean_cost=jnp.mean(costs),
         ess=1.0 / jnp.sum(w * w),

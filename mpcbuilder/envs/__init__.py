@@ -1,0 +1,38 @@
+"""Simulation environments for mpcbuilder's closed loop.
+
+:mod:`mpcbuilder.envs.gaps` (plain NumPy) is imported eagerly; the highway-env adapter
+(:mod:`mpcbuilder.envs.highway`, needs the ``highway`` extra) is imported on first use, so
+``import mpcbuilder.envs`` works without gymnasium.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from mpcbuilder.envs.gaps import (
+    SAFE_LANE_CHANGE_GAP,
+    LaneGaps,
+    lane_gaps,
+    lane_members,
+    target_lane,
+    unsafe_at_decision,
+)
+
+_HIGHWAY = ("HighwayAdapter", "HighwayConfig", "PixelTransform", "StepInfo", "TrafficAroundEgoEnv")
+
+__all__ = [
+    "SAFE_LANE_CHANGE_GAP",
+    "LaneGaps",
+    "lane_gaps",
+    "lane_members",
+    "target_lane",
+    "unsafe_at_decision",
+    *_HIGHWAY,
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _HIGHWAY:
+        return getattr(importlib.import_module("mpcbuilder.envs.highway"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

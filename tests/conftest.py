@@ -1,0 +1,129 @@
+"""Shared fixtures of the core test suite (``tests/test_<module>.py`` mirror ``mpcbuilder/``).
+
+Nothing here is autouse, so the other test directories are unaffected:
+
+* ``strict_ranks`` turns on ``jax.numpy_rank_promotion("raise")`` (equinox's habit: an
+  implicit rank promotion is usually a broadcasting bug). The core modules' tests use it
+  with ``pytestmark = pytest.mark.usefixtures("strict_ranks")``.
+* ``odometer`` is a user-defined primitive that is not in the paper, with its own state,
+  an inequality and two *equality* constraints (no Table I primitive has ``h``), so the
+  algebra's laws and the penalties are exercised on ``h`` as well.
+* ``make_stage`` builds the :class:`~mpcbuilder.Stage` a primitive sees at one step, and
+  ``evaluate`` is one jitted evaluator of ``(J, g, h, f)`` shared by every module, so a
+  property test recompiles only when the structure it draws is new.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpcbuilder import Primitive, Stage
+from mpcbuilder._pytree import DTYPE, convert_fields, pytree_dataclass, static
+from mpcbuilder.primitive import INPUTS, Array
+
+
+@pytree_dataclass
+class Odometer(Primitive):
+    """Distance travelled ``odo`` (own state, ``d odo / dt = v``), with a target and a limit.
+
+    ``J = weight * (odo - target)^2``, ``g = [odo - limit]``,
+    ``h = [odo - target, a]`` (reach the target distance, coasting).
+    """
+
+    target: Array = 10.0
+    limit: Array = 50.0
+    weight: Array = 0.5
+    start: Array = 0.0
+    name: str = static("odometer")
+
+    input_names = INPUTS
+
+    def __post_init__(self) -> None:
+        convert_fields(self, ("target", "limit", "weight", "start"))
+
+    def state_spec(self):
+        return {"odo": ()}
+
+    def required_states(self):
+        return {"v": ()}
+
+    def initial_state(self):
+        return {"odo": self.start}
+
+    def inequality_names(self):
+        return ("limit",)
+
+    def equality_names(self):
+        return ("target", "coast")
+
+    def dynamics(self, x, u):
+        return {"odo": x["v"]}
+
+    def cost(self, s):
+        return self.weight * (s.x["odo"] - self.target) ** 2
+
+    def inequality(self, s):
+        return jnp.stack([s.x["odo"] - self.limit])
+
+    def equality(self, s):
+        return jnp.stack([s.x["odo"] - self.target, s.u[0]])
+
+
+@pytest.fixture(scope="module")
+def strict_ranks():
+    """Raise on implicit rank promotion in the module that asks for it.
+
+    Module-scoped (not per test) so that hypothesis tests can use it too.
+    """
+    with jax.numpy_rank_promotion("raise"):
+        yield
+
+
+@pytest.fixture(scope="session")
+def odometer():
+    """The :class:`Odometer` class (a user primitive with equality constraints)."""
+    return Odometer
+
+
+def _make_stage(model, x, u, u_prev=(0.0, 0.0), t=0.0, dt=0.05) -> Stage:
+    x = {k: jnp.asarray(v, DTYPE) for k, v in x.items()}
+    u = jnp.asarray(u, DTYPE)
+    return Stage(
+        x=x,
+        u=u,
+        u_prev=jnp.asarray(u_prev, DTYPE),
+        dx=model.dynamics(x, u),
+        t=jnp.asarray(t, DTYPE),
+        dt=jnp.asarray(dt, DTYPE),
+    )
+
+
+@pytest.fixture(scope="session")
+def make_stage():
+    """``make_stage(model, x, u, u_prev, t, dt)``: the stage with ``dx = model.dynamics``."""
+    return _make_stage
+
+
+@jax.jit
+def _evaluate(model, stage):
+    return (
+        model.cost(stage),
+        model.inequality(stage),
+        model.equality(stage),
+        model.dynamics(stage.x, stage.u),
+    )
+
+
+@pytest.fixture(scope="session")
+def evaluate():
+    """Jitted ``(model, stage) -> (J, g, h, f)``; compiles once per model structure."""
+    return _evaluate
+
+
+@pytest.fixture
+def rng():
+    """A NumPy generator with a fixed seed (deterministic inputs for hand computations)."""
+    return np.random.default_rng(20240611)
