@@ -21,31 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, float) and math.isinf(x):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def _clean(obj):
-    """Replace inf/nan by None so the JSON is standard."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def make_planner(args):
@@ -122,7 +102,7 @@ def main(argv=None) -> list[dict]:
     from mpcbuilder.envs import HighwayAdapter, HighwayConfig
     from mpcbuilder.envs.episode import LoopConfig, run_episode
     from mpcbuilder.envs.highway_setup import highway_builder
-    from mpcbuilder.envs.metrics import summarize
+    from mpcbuilder.envs.metrics import jsonable, summarize
     from mpcbuilder.envs.render import annotate, plot_episode, write_animation
 
     if args.compile_cache:
@@ -188,9 +168,7 @@ def main(argv=None) -> list[dict]:
         summary["planner"] = args.planner
         summaries.append(summary)
         stem = out / f"episode_{seed}"
-        (stem.with_suffix(".json")).write_text(
-            json.dumps(_clean(summary), indent=2, default=_json_default)
-        )
+        (stem.with_suffix(".json")).write_text(json.dumps(jsonable(summary), indent=2))
         plot_episode(
             log,
             lanes,
@@ -208,9 +186,7 @@ def main(argv=None) -> list[dict]:
             f"step latency p50={lat.get('p50', float('nan')):.2f} ms "
             f"p99={lat.get('p99', float('nan')):.2f} ms wall={m['wall_s']:.1f} s"
         )
-    (out / "summary.json").write_text(
-        json.dumps(_clean(summaries), indent=2, default=_json_default)
-    )
+    (out / "summary.json").write_text(json.dumps(jsonable(summaries), indent=2))
     adapter.close()
     return summaries
 

@@ -253,7 +253,10 @@ class MPCBuilder:
         target_ocp = self.composer(self.assigner.assign(self._target, obs))
         params = self.solver.params
         if self.use_switcher:
-            prev_ocp = self.composer(self.assigner.assign(self._task, obs))
+            # Most steps have no switch pending: then O_prev is O_target (same task, same
+            # observation), and assigning and composing it twice would only cost time.
+            same = self._task == self._target
+            prev_ocp = target_ocp if same else self.composer(self.assigner.assign(self._task, obs))
             out = self._step(
                 params,
                 prev_ocp,

@@ -166,7 +166,9 @@ def test_demo_runs_end_to_end(tmp_path):
         ]
     )
     summary = json.loads((tmp_path / "episode_0.json").read_text())
-    assert summary == json.loads(json.dumps(demo._clean(summaries[0])))
+    from mpcbuilder.envs.metrics import jsonable
+
+    assert summary == json.loads(json.dumps(jsonable(summaries[0])))
     assert summary["seed"] == 0 and summary["steps"] == 60 and summary["planner"] == "offline"
     # Success is judged over the run's own length (here 3 s, as asked with --steps).
     assert summary["success"] is True and summary["sim_time_s"] == pytest.approx(3.0)

@@ -58,7 +58,9 @@ def lane_change_events(log: EpisodeLog, lane_centers: np.ndarray) -> list[dict[s
     return events
 
 
-def _percentiles_ms(x: np.ndarray) -> dict[str, float]:
+def latency_percentiles_ms(x: np.ndarray) -> dict[str, float]:
+    """p50 / p90 / p99 / max of latencies given in seconds, in milliseconds."""
+    x = np.asarray(x, float)
     if x.size == 0:
         return {}
     p = np.percentile(x * 1e3, [50, 90, 99])
@@ -81,7 +83,8 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
     own_front = arr["gaps"][np.arange(len(arr["lane"])), arr["lane"], 0]
     jerk = np.diff(u[:, 0]) / log.dt if len(u) > 1 else np.zeros(0)
     stats = log.builder_stats
-    tokens = [d.info.get("total_tokens", 0) or 0 for d in log.decisions]
+    prompt_tokens = sum(d.info.get("prompt_tokens") or 0 for d in log.decisions)
+    completion_tokens = sum(d.info.get("completion_tokens") or 0 for d in log.decisions)
     out = {
         "seed": log.seed,
         "method": log.method,
@@ -96,7 +99,8 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "lane_change_decisions": len(lc_decisions),
         "unsafe_lane_change_decisions": sum(d.unsafe_at_decision for d in lc_decisions),
         "planner_fallbacks": sum(d.fallback for d in log.decisions),
-        "planner_tokens": int(sum(tokens)),
+        "planner_prompt_tokens": int(prompt_tokens),
+        "planner_completion_tokens": int(completion_tokens),
         "lane_changes_executed": len(events),
         "safe_lane_changes": sum(e["safe"] for e in events),
         "assisted": int(stats.get("assisted", 0)),
@@ -105,9 +109,28 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "min_front_gap_m": float(np.min(own_front)) if own_front.size else math.inf,
         "min_ttc_s": float(np.min(arr["ttc"])) if arr["ttc"].size else math.inf,
         "rms_jerk_mps3": float(np.sqrt(np.mean(jerk**2))) if jerk.size else 0.0,
-        "controller_latency_ms": _percentiles_ms(arr["latency_s"]),
-        "planner_latency_ms": _percentiles_ms(np.array([d.latency_s for d in log.decisions])),
+        "controller_latency_ms": latency_percentiles_ms(arr["latency_s"]),
+        "planner_latency_ms": latency_percentiles_ms(
+            np.array([d.latency_s for d in log.decisions])
+        ),
         "wall_s": log.wall_s,
         "lane_change_events": events,
     }
     return out
+
+
+def jsonable(obj: Any) -> Any:
+    """Plain JSON values: NumPy scalars to Python, non-finite floats to None.
+
+    ``null`` then stands for ``inf`` in the gap and TTC fields, where "no such vehicle /
+    not closing" is the only way to be infinite.
+    """
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,392 @@
+"""Method × condition → one fully resolved episode, and how to build its pieces.
+
+The experiment is a grid of **methods** (the paper's Section V-B) and **conditions** (the
+main setting and its ablations):
+
+=============  ====================================================================
+method         what runs
+=============  ====================================================================
+mpcbuilder     LVLM-MPCBuilder: feasibility check, iOCP (n_max = 50), rejection,
+               feedback to the planner
+direct         LVLM2MPC: the same composed target OCP solved directly, no feedback
+pid            LVLM2PID: highway-env's ``DiscreteMetaAction`` controller, a plan every
+               1 s, commands incl. FASTER / SLOWER, no feedback
+=============  ====================================================================
+
+A condition says what changes (the prompt's safety instruction, the iOCP, the planner's
+recklessness, Table I's literal costs). :func:`episode_specs` crosses both with the seeds
+into :class:`EpisodeSpec` values. A spec holds the *resolved* settings (the planner's
+recklessness, not "default"), and its :attr:`EpisodeSpec.key` is a hash of exactly those:
+two conditions that resolve to the same episode (the sweep's 0.1 point and the main
+condition, for the offline planner) share one key, so the episode runs once and both read
+it. The key is also what the JSONL resume matches on, so a row is never attributed to a
+setting it was not run with.
+
+Everything heavy (JAX, highway-env) is imported inside the ``make_*`` functions: this
+module is imported by the parent process and by every spawned worker before the worker
+has set its XLA flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+#: Bump when the protocol changes in a way the spec does not capture, so that old JSONL
+#: rows stop matching (resume would otherwise mix them with new ones).
+PROTOCOL_VERSION = 1
+
+METHODS: tuple[str, ...] = ("mpcbuilder", "direct", "pid")
+
+#: The paper's names of the methods.
+METHOD_NAMES: dict[str, str] = {
+    "mpcbuilder": "LVLM-MPCBuilder",
+    "direct": "LVLM2MPC",
+    "pid": "LVLM2PID",
+}
+
+#: Control steps the MPC runs after the iOCP steps of one plan (paper Section V-B).
+CONTROL_STEPS_PER_PLAN = 30
+#: Planning period of LVLM2PID [s] (paper: 1 Hz).
+PID_PLAN_PERIOD = 1.0
+#: Frequency at which the PID episode is *recorded* [Hz]: the meta-action is sent at the
+#: 1 Hz planning steps and IDLE in between, so its trajectory has the same 20 Hz
+#: resolution as the MPC ones and the lane-change and gap metrics see the same samples.
+PID_RECORD_FREQUENCY = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class Condition:
+    """One experimental condition (a column of the paper's tables, or an ablation).
+
+    Attributes:
+      name: identifier used on the command line, in the JSONL and in the report.
+      title: a one-line description for the report.
+      methods: the methods the condition is run for.
+      safety_instruction: the prompt contains the safety instruction (for an LVLM planner;
+        for the offline planner it selects the default recklessness).
+      recklessness: the offline planner's probability of ignoring a too-small gap; None
+        takes its default for ``safety_instruction``.
+      n_max: iOCP step limit of LVLM-MPCBuilder (0: reject infeasible switches at once).
+      literal: Table I's literal costs (indicator-only penalty, Euclidean distance).
+    """
+
+    name: str
+    title: str
+    methods: tuple[str, ...] = METHODS
+    safety_instruction: bool = True
+    recklessness: float | None = None
+    n_max: int = 50
+    literal: bool = False
+
+
+#: The paper's main setting (Table II).
+MAIN = Condition("main", "safety instruction in the prompt, iOCP on (Table II)")
+#: Table III: the prompt without the safety instruction.
+NO_SAFETY = Condition(
+    "no_safety", "no safety instruction in the prompt (Table III)", safety_instruction=False
+)
+#: Fig. 7: LVLM-MPCBuilder with the iOCP off (n_max = 0: an infeasible switch is rejected
+#: at once). Only the proposed method has an iOCP to switch off.
+NO_IOCP = Condition(
+    "no_iocp", "LVLM-MPCBuilder without iOCP assistance (Fig. 7)", methods=("mpcbuilder",), n_max=0
+)
+#: Table I's literal forms (not in the paper's tables; the notes' measured departure).
+LITERAL = Condition(
+    "literal",
+    "Table I's literal costs: indicator-only penalty, Euclidean distance",
+    methods=("mpcbuilder", "direct"),
+    literal=True,
+)
+
+CONDITIONS: dict[str, Condition] = {c.name: c for c in (MAIN, NO_SAFETY, NO_IOCP, LITERAL)}
+
+
+def sweep_condition(recklessness: float) -> Condition:
+    """The recklessness-sweep point ``recklessness`` (offline planner, all methods)."""
+    return Condition(
+        f"reckless_{recklessness:g}",
+        f"offline planner with recklessness {recklessness:g}",
+        recklessness=float(recklessness),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerChoice:
+    """Which planner the experiment uses (the same one for every method).
+
+    Attributes:
+      kind: ``"offline"`` (the emulation, :class:`planner.hurried.HurriedDriverPlanner`),
+        ``"openai"`` (an OpenAI-compatible endpoint) or ``"replay"`` (a recording).
+      model, base_url, api_key_env: the endpoint (``openai``; ``model`` also for replay).
+      vision: send the bird's-eye-view image (the paper's LVLM saw it).
+      record_dir: ``openai``: record every episode's exchanges to
+        ``record_dir/<recording stem>.jsonl`` (a side effect, not part of the episode key).
+      recording_dir: ``replay``: where those recordings are.
+    """
+
+    kind: str = "offline"
+    model: str = "gpt-4o"
+    base_url: str = "https://api.openai.com/v1"
+    api_key_env: str = "OPENAI_API_KEY"
+    vision: bool = True
+    record_dir: str | None = None
+    recording_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("offline", "openai", "replay"):
+            raise ValueError(f"planner kind must be offline, openai or replay, got {self.kind!r}")
+        if self.kind == "replay" and not self.recording_dir:
+            raise ValueError("the replay planner needs recording_dir")
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode, fully resolved. Plain data: it is pickled to the workers.
+
+    Attributes:
+      condition: the condition that asked for it (a label; the key does not include it).
+      method: ``"mpcbuilder"``, ``"direct"`` or ``"pid"``.
+      seed: the episode seed.
+      max_steps: control steps (None: the scenario's full 50 s = 1000 steps).
+      planner: the planner's resolved identity (JSON-ready).
+      builder: the MPC builder's settings (JSON-ready), None for ``pid``.
+      record_dir: where an ``openai`` planner records (not part of the key).
+      api_key_env: the env var holding the API key (not part of the key).
+    """
+
+    condition: str
+    method: str
+    seed: int
+    max_steps: int | None
+    planner: dict[str, Any]
+    builder: dict[str, Any] | None
+    record_dir: str | None = None
+    api_key_env: str = "OPENAI_API_KEY"
+
+    def identity(self) -> dict[str, Any]:
+        """Everything that determines the episode's outcome."""
+        return {
+            "protocol": PROTOCOL_VERSION,
+            "method": self.method,
+            "seed": self.seed,
+            "max_steps": self.max_steps,
+            "planner": self.planner,
+            "builder": self.builder,
+            "loop": {
+                "control_steps_per_plan": CONTROL_STEPS_PER_PLAN,
+                "pid_plan_period": PID_PLAN_PERIOD,
+                "pid_record_frequency": PID_RECORD_FREQUENCY,
+            },
+        }
+
+    @property
+    def key(self) -> str:
+        """A stable hash of :meth:`identity` (the resume key)."""
+        return _digest(self.identity())
+
+    @property
+    def recording_stem(self) -> str:
+        """File stem of the episode's LVLM recording: the same for the ``openai`` run that
+        records it and the ``replay`` run that reads it (neither the kind nor the paths
+        enter it)."""
+        planner = {
+            k: v for k, v in self.planner.items() if k not in ("kind", "base_url", "recording_dir")
+        }
+        tag = _digest({"planner": planner, "builder": self.builder, "method": self.method})[:10]
+        return f"{self.method}_{self.seed}_{tag}"
+
+
+def _digest(obj: Any) -> str:
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def resolve_recklessness(condition: Condition) -> float:
+    """The offline planner's recklessness under ``condition``."""
+    if condition.recklessness is not None:
+        return float(condition.recklessness)
+    from planner.hurried import DEFAULT_RECKLESSNESS
+
+    return float(DEFAULT_RECKLESSNESS[condition.safety_instruction])
+
+
+def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -> dict[str, Any]:
+    """The planner's settings that decide what it answers (the key's planner part)."""
+    pid = method == "pid"
+    if choice.kind == "offline":
+        # The emulation's only prompt-dependent setting is its recklessness; the safety
+        # instruction is resolved into it, so equal behaviour gives equal keys.
+        return {
+            "kind": "offline",
+            "recklessness": resolve_recklessness(condition),
+            "speed_commands": pid,
+        }
+    if condition.recklessness is not None:
+        raise ValueError(
+            f"condition {condition.name!r} sets the offline planner's recklessness; "
+            f"it cannot be run with the {choice.kind!r} planner"
+        )
+    out = {
+        "kind": choice.kind,
+        "model": choice.model,
+        "safety_instruction": condition.safety_instruction,
+        "vision": choice.vision,
+        "commands": "pid" if pid else "mpc",
+    }
+    if choice.kind == "openai":
+        out["base_url"] = choice.base_url
+    else:
+        out["recording_dir"] = str(choice.recording_dir)
+    return out
+
+
+def builder_identity(condition: Condition, method: str, num_samples: int) -> dict[str, Any] | None:
+    """The MPC builder's settings (None for the PID baseline)."""
+    if method == "pid":
+        return None
+    out: dict[str, Any] = {
+        "use_switcher": method == "mpcbuilder",
+        "num_samples": int(num_samples),
+        "literal": bool(condition.literal),
+    }
+    if method == "mpcbuilder":
+        # Without the switcher the iOCP limit is never read: leaving it out lets a
+        # direct-solve episode be shared by conditions that differ only in n_max.
+        out["n_max"] = int(condition.n_max)
+    return out
+
+
+def episode_specs(
+    conditions: Iterable[Condition],
+    seeds: Sequence[int],
+    methods: Sequence[str] = METHODS,
+    max_steps: int | None = None,
+    planner: PlannerChoice | None = None,
+    num_samples: int = 1024,
+) -> list[EpisodeSpec]:
+    """Cross conditions × their methods (restricted to ``methods``) × seeds.
+
+    Returns:
+      The specs, condition by condition, method by method, seed by seed. Several may share
+      a key (see the module docstring).
+    """
+    choice = planner if planner is not None else PlannerChoice()
+    unknown = set(methods) - set(METHODS)
+    if unknown:
+        raise ValueError(f"unknown methods {sorted(unknown)}; known: {list(METHODS)}")
+    specs = []
+    for condition in conditions:
+        for method in METHODS:
+            if method not in methods or method not in condition.methods:
+                continue
+            ident = planner_identity(choice, condition, method)
+            build = builder_identity(condition, method, num_samples)
+            for seed in seeds:
+                specs.append(
+                    EpisodeSpec(
+                        condition=condition.name,
+                        method=method,
+                        seed=int(seed),
+                        max_steps=max_steps,
+                        planner=ident,
+                        builder=build,
+                        record_dir=choice.record_dir if choice.kind == "openai" else None,
+                        api_key_env=choice.api_key_env,
+                    )
+                )
+    return specs
+
+
+# -- building the pieces (in the worker) ---------------------------------------------------
+
+
+def scenario_key(spec: EpisodeSpec) -> tuple[bool, bool]:
+    """Which adapter the episode needs: ``(discrete, render)``."""
+    render = spec.planner["kind"] != "offline" and bool(spec.planner.get("vision"))
+    return spec.method == "pid", render
+
+
+def make_adapter(spec: EpisodeSpec) -> Any:
+    """The highway scenario for ``spec`` (paper defaults; PID: meta-actions at 20 Hz)."""
+    from mpcbuilder.envs.highway import HighwayAdapter, HighwayConfig
+
+    discrete, render = scenario_key(spec)
+    if discrete:
+        config = HighwayConfig(
+            discrete=True, discrete_frequency=PID_RECORD_FREQUENCY, render=render
+        )
+    else:
+        config = HighwayConfig(render=render)
+    return HighwayAdapter(config)
+
+
+def builder_key(spec: EpisodeSpec) -> str | None:
+    """Builders with equal keys are interchangeable (a worker keeps one per key)."""
+    return None if spec.builder is None else _digest(spec.builder)
+
+
+def make_builder(spec: EpisodeSpec) -> Any:
+    """The MPC builder for ``spec`` (None for ``pid``)."""
+    if spec.builder is None:
+        return None
+    from mpcbuilder.envs.highway_setup import highway_builder
+
+    b = spec.builder
+    return highway_builder(
+        num_samples=b["num_samples"],
+        literal=b["literal"],
+        use_switcher=b["use_switcher"],
+        n_max=b.get("n_max", 50),
+    )
+
+
+def make_planner(spec: EpisodeSpec) -> Any:
+    """The planner for ``spec`` (a fresh one per episode: planners keep episode memory)."""
+    p = spec.planner
+    if p["kind"] == "offline":
+        from planner.hurried import HurriedDriverPlanner
+
+        return HurriedDriverPlanner(
+            recklessness=p["recklessness"], speed_commands=p["speed_commands"]
+        )
+    from mpcbuilder.commands import MPC_COMMANDS, PID_COMMANDS
+    from planner.factory import make_planner as factory
+
+    prompt = {
+        "safety": p["safety_instruction"],
+        "vision": p["vision"],
+        "commands": PID_COMMANDS if p["commands"] == "pid" else MPC_COMMANDS,
+    }
+    if p["kind"] == "openai":
+        record = None
+        if spec.record_dir:
+            Path(spec.record_dir).mkdir(parents=True, exist_ok=True)
+            record = Path(spec.record_dir) / f"{spec.recording_stem}.jsonl"
+        return factory(
+            "openai",
+            base_url=p["base_url"],
+            model=p["model"],
+            api_key_env=spec.api_key_env,
+            record=record,
+            **prompt,
+        )
+    recording = Path(p["recording_dir"]) / f"{spec.recording_stem}.jsonl"
+    return factory("replay", recording=recording, model=p["model"], **prompt)
+
+
+def make_loop_config(spec: EpisodeSpec) -> Any:
+    """The loop settings (paper: 30 control steps per plan, PID planning at 1 Hz)."""
+    from mpcbuilder.envs.episode import LoopConfig
+
+    return LoopConfig(
+        method=spec.method,
+        control_steps_per_plan=CONTROL_STEPS_PER_PLAN,
+        pid_plan_period=PID_PLAN_PERIOD,
+        max_steps=spec.max_steps,
+        image_for_planner=scenario_key(spec)[1],
+    )

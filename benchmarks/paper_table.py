@@ -1,0 +1,327 @@
+"""The paper's experiment (Section V: Tables II, III, Fig. 7) as one command.
+
+Runs LVLM-MPCBuilder, LVLM2MPC and LVLM2PID on the 30 seeds of
+:mod:`benchmarks.experiment.seeds` with the paper's settings, in parallel over the
+machine's cores (or on a Ray cluster), and writes into ``--out``:
+
+- ``episodes.jsonl``: one line per episode (seed, method, condition, every metric);
+  an interrupted run started again resumes from it, a finished one does nothing;
+- ``report.md``: Table II and Table III laid out like the paper's, ours next to the
+  paper's reference values, the iOCP ablation (Fig. 7), the recklessness sweep, all
+  metrics with confidence intervals, per-episode rows, definitions;
+- plots: ``safety_by_method.png``, ``fig7_travel_distance.png``,
+  ``recklessness_sweep.png``.
+
+Examples::
+
+    python benchmarks/paper_table.py                    # Table II: 3 methods x 30 seeds
+    python benchmarks/paper_table.py --full             # + Table III, Fig. 7, the sweep
+    python benchmarks/paper_table.py --quick            # CI: 2 seeds x 200 steps
+    python benchmarks/paper_table.py --no-iocp --seeds 100 101 --workers 2
+    python benchmarks/paper_table.py --full --ray auto  # the same episodes on a Ray cluster
+    python benchmarks/paper_table.py --report-only --out runs/paper_table
+
+Ablation flags add conditions to the main one (Table III and Fig. 7 are differences from
+it). The offline planner (default) needs no network; ``--planner openai`` sends the same
+prompt and BEV image to an OpenAI-compatible endpoint (``--record DIR`` keeps the
+exchanges), ``--planner replay --recording DIR`` replays them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):
+    # Run as a script (python benchmarks/paper_table.py): make the repository importable.
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.experiment.conditions import (  # noqa: E402
+    CONDITIONS,
+    METHOD_NAMES,
+    METHODS,
+    Condition,
+    PlannerChoice,
+    episode_specs,
+    sweep_condition,
+)
+from benchmarks.experiment.runner import (  # noqa: E402
+    RunSettings,
+    code_fingerprint,
+    load_rows,
+    run_experiment,
+)
+from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP, SEEDS  # noqa: E402
+
+#: ``--quick``: control steps per episode and default workers.
+QUICK_STEPS = 200
+QUICK_WORKERS = 2
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    p = argparse.ArgumentParser(
+        prog="paper_table.py",
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    what = p.add_argument_group("what to run")
+    what.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"CI size: seeds {list(QUICK_SEEDS)}, {QUICK_STEPS} steps, "
+        f"{QUICK_WORKERS} workers (each overridable)",
+    )
+    what.add_argument(
+        "--full",
+        action="store_true",
+        help="all of the paper's ablations: --no-safety-instruction --no-iocp --recklessness-sweep",
+    )
+    what.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="episode seeds (default: the 30 of benchmarks/experiment/seeds.py)",
+    )
+    what.add_argument(
+        "--methods",
+        nargs="+",
+        default=list(METHODS),
+        choices=METHODS,
+        help="methods (default: all three)",
+    )
+    what.add_argument(
+        "--no-safety-instruction",
+        action="store_true",
+        help="add Table III: the prompt without the safety instruction",
+    )
+    what.add_argument(
+        "--no-iocp", action="store_true", help="add Fig. 7: LVLM-MPCBuilder with n_max = 0"
+    )
+    what.add_argument(
+        "--recklessness-sweep",
+        type=float,
+        nargs="*",
+        default=None,
+        metavar="R",
+        help=f"add the offline planner's recklessness sweep (default values "
+        f"{list(RECKLESSNESS_SWEEP)})",
+    )
+    what.add_argument(
+        "--literal",
+        action="store_true",
+        help="add Table I's literal costs (indicator-only penalty, Euclidean "
+        "distance) for the two MPC methods",
+    )
+    what.add_argument(
+        "--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)"
+    )
+    what.add_argument("--samples", type=int, default=1024, help="MPPI samples K (1024)")
+
+    plan = p.add_argument_group("planner")
+    plan.add_argument("--planner", choices=("offline", "openai", "replay"), default="offline")
+    plan.add_argument("--model", default="gpt-4o")
+    plan.add_argument("--base-url", default="https://api.openai.com/v1")
+    plan.add_argument(
+        "--api-key-env",
+        default="OPENAI_API_KEY",
+        help="name of the environment variable holding the API key",
+    )
+    plan.add_argument("--no-vision", action="store_true", help="text-only prompts")
+    plan.add_argument(
+        "--record",
+        default=None,
+        metavar="DIR",
+        help="openai: record each episode's exchanges to DIR/<episode>.jsonl",
+    )
+    plan.add_argument(
+        "--recording",
+        default=None,
+        metavar="DIR",
+        help="replay: the --record folder of an earlier run",
+    )
+
+    run = p.add_argument_group("how to run")
+    run.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default runs/paper_table, runs/paper_table_quick)",
+    )
+    run.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes (default: the machine's cores; --quick: 2)",
+    )
+    run.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the episodes as Ray tasks: 'auto', an address, or 'local'",
+    )
+    run.add_argument(
+        "--jax-cache",
+        default=None,
+        metavar="DIR",
+        help="XLA persistent compilation cache shared by the workers "
+        "(default OUT/jax_cache; 'none' to disable)",
+    )
+    run.add_argument(
+        "--minimal-warmup",
+        action="store_true",
+        help="compile only the steady-state MPC structure up front (default with --quick)",
+    )
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--report-only", action="store_true", help="only rebuild the report from the JSONL"
+    )
+    args = p.parse_args(argv)
+    if args.full:
+        args.no_safety_instruction = args.no_iocp = True
+        if args.recklessness_sweep is None:
+            args.recklessness_sweep = []
+    if args.recklessness_sweep is not None and not args.recklessness_sweep:
+        args.recklessness_sweep = list(RECKLESSNESS_SWEEP)
+    if args.recklessness_sweep and args.planner != "offline":
+        p.error("--recklessness-sweep needs the offline planner")
+    if args.planner == "replay" and not args.recording:
+        p.error("--planner replay needs --recording DIR")
+    for r in args.recklessness_sweep or ():
+        if not 0.0 <= r <= 1.0:
+            p.error(f"recklessness {r} is not in [0, 1]")
+    return args
+
+
+def conditions_for(args: argparse.Namespace) -> list[Condition]:
+    """The conditions the flags ask for, in report order (the main one always first)."""
+    out = [CONDITIONS["main"]]
+    if args.no_safety_instruction:
+        out.append(CONDITIONS["no_safety"])
+    if args.no_iocp:
+        out.append(CONDITIONS["no_iocp"])
+    if args.literal:
+        out.append(CONDITIONS["literal"])
+    for r in sorted(set(args.recklessness_sweep or ())):
+        out.append(sweep_condition(r))
+    return out
+
+
+def _planner_choice(args: argparse.Namespace) -> PlannerChoice:
+    return PlannerChoice(
+        kind=args.planner,
+        model=args.model,
+        base_url=args.base_url,
+        api_key_env=args.api_key_env,
+        vision=not args.no_vision,
+        record_dir=str(Path(args.record).resolve()) if args.record else None,
+        recording_dir=str(Path(args.recording).resolve()) if args.recording else None,
+    )
+
+
+def _planner_description(choice: PlannerChoice) -> str:
+    if choice.kind == "offline":
+        return (
+            "the offline emulation of a hurried LVLM (`planner.hurried`; recklessness "
+            "0.1 with the safety instruction, 0.5 without)"
+        )
+    vision = "image + text" if choice.vision else "text only"
+    if choice.kind == "openai":
+        return f"`{choice.model}` at {choice.base_url} ({vision})"
+    return f"a replay of `{choice.model}` recordings ({vision})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run (or resume) the experiment and write the report.
+
+    Returns:
+      The exit status: 0, or 1 when an episode failed (its row is missing; rerun resumes).
+    """
+    from benchmarks.experiment.report import write_report
+
+    args = parse_args(argv)
+    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else SEEDS)
+    steps = args.steps if args.steps is not None else (QUICK_STEPS if args.quick else None)
+    workers = args.workers if args.workers is not None else (QUICK_WORKERS if args.quick else None)
+    out = Path(args.out or ("runs/paper_table_quick" if args.quick else "runs/paper_table"))
+    out.mkdir(parents=True, exist_ok=True)
+    jsonl = out / "episodes.jsonl"
+    conditions = conditions_for(args)
+    choice = _planner_choice(args)
+    specs = episode_specs(conditions, seeds, args.methods, steps, choice, args.samples)
+
+    t0 = time.perf_counter()
+    failed = 0
+    if args.report_only:
+        rows_all = load_rows(jsonl)
+        rows = {s.key: rows_all[s.key] for s in specs if s.key in rows_all}
+    else:
+        cache = (
+            None
+            if args.jax_cache == "none"
+            else str(Path(args.jax_cache or out / "jax_cache").resolve())
+        )
+        settings = RunSettings(
+            jax_cache_dir=cache,
+            code=code_fingerprint(),
+            # A few 200-step episodes do not meet most structures: compile those lazily.
+            warmup="minimal" if args.quick or args.minimal_warmup else "full",
+        )
+        n_unique = len({s.key for s in specs})
+        print(
+            f"{n_unique} episodes ({len(specs)} requested across {len(conditions)} "
+            f"conditions) -> {jsonl}",
+            file=sys.stderr,
+        )
+        result = run_experiment(
+            specs,
+            jsonl,
+            workers=workers,
+            ray_address=args.ray,
+            settings=settings,
+            progress=not args.no_progress,
+        )
+        rows, failed = result.rows, len(result.failed)
+        print(
+            f"ran {result.ran} episodes ({n_unique - result.ran - failed} found in the JSONL"
+            f"{f', {failed} FAILED' if failed else ''}) on {result.workers} "
+            f"{result.backend} workers in {result.wall_s:.1f} s",
+            file=sys.stderr,
+        )
+    meta = {
+        "seeds": list(seeds),
+        "max_steps": steps,
+        "planner": _planner_description(choice),
+        "num_samples": args.samples,
+    }
+    report = write_report(out, specs, rows, conditions, meta)
+    print(f"report: {report} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    _print_headline(specs, rows)
+    return 1 if failed else 0
+
+
+def _print_headline(specs, rows) -> None:
+    """One line per method of the main condition, for the terminal."""
+    for method in METHODS:
+        mine = [
+            rows[s.key]
+            for s in specs
+            if s.condition == "main" and s.method == method and s.key in rows
+        ]
+        if not mine:
+            continue
+        ok = sum(r["success"] for r in mine)
+        lc = sum(r["lane_changes_executed"] for r in mine)
+        safe = sum(r["safe_lane_changes"] for r in mine)
+        rate = f"{100 * safe / lc:.1f} %" if lc else "–"
+        print(
+            f"  {METHOD_NAMES[method]:>16}: success {ok}/{len(mine)}, safe LC {rate} ({safe}/{lc})",
+            file=sys.stderr,
+        )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
