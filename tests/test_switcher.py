@@ -165,3 +165,18 @@ def test_warmup_compiles_every_structure_once():
             u, _ = b.step(sim.obs(), command)
             sim.step(u)
     assert b.compilations == 8  # nothing compiled while driving
+
+
+def test_builder_runs_on_the_shooting_solver_too():
+    from mpcbuilder import Shooting
+
+    sim = SceneSim([0, 4, 0, 25], [[7, 0, 25, 0]])  # target gap closed: the iOCP is used
+    b = MPCBuilder(solver=Shooting(num_iters=5), n_max=3, share_cache=False)
+    b.reset(sim.obs())
+    statuses = []
+    for _ in range(5):
+        u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+        statuses.append(rep.status)
+        sim.step(u)
+        assert np.all(np.isfinite(u))
+    assert statuses[:4] == [SwitchStatus.ASSISTED] * 3 + [SwitchStatus.REJECTED]

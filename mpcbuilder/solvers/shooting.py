@@ -243,13 +243,23 @@ class Shooting:
         """How many times a step has been compiled (one per new structure)."""
         return self._step.compilations
 
+    #: The pure step function, for callers that fuse it into a larger program (MPCBuilder).
+    pure_step = staticmethod(shooting_step)
+
     def init(
-        self, ocp: OCP, *, u_prev: Array | None = None, nominal: Array | None = None
+        self,
+        ocp: OCP,
+        key: Any = None,
+        *,
+        u_prev: Array | None = None,
+        nominal: Array | None = None,
     ) -> ShootingState:
         """Initial state: a zero (or given) nominal sequence for ``ocp``'s horizon.
 
         Args:
           ocp: the OCP to be solved (fixes ``N`` and ``n_u``).
+          key: ignored (the solver is deterministic); accepted so that ``init(ocp, key)``
+            works for MPPI and shooting alike.
           u_prev: the input applied last, default zeros.
           nominal: an initial guess ``(N, n_u)``; note that ``step`` shifts it first,
             as it does every previous solution.
