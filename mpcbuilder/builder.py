@@ -109,7 +109,7 @@ class MPCBuilder:
         assigner: Assigner | None = None,
         composer: Composer | None = None,
         n_max: int = 50,
-        rho: tuple[float, float] = (1.0, 1.0),
+        rho: tuple[float, float] = (3.0, 3.0),
         use_switcher: bool = True,
         cache_size: int = 32,
         share_cache: bool = True,
@@ -217,17 +217,20 @@ class MPCBuilder:
         if command is current.command and lane_change_in_progress:
             self._retarget(current)  # "keep changing lanes": continue, not one more lane
             return
-        if command.is_lane_change:
-            self.stats.lane_change_requests += 1
         try:
             task = resolve(command, current.lane, obs.n_lanes)
         except TaskRefused as err:
             if command.is_lane_change:
+                self.stats.lane_change_requests += 1
                 self.stats.refused += 1
             self._retarget(current)
             violation = Violation(str(err), "lane", 0, 0.0, "refused")
             self._feedback = Feedback(command, SwitchStatus.REJECTED, 0, violation)
             return
+        if task == self._target and task != current:
+            return  # the pending switch asked for again: same request, iOCP count kept
+        if task.is_lane_change:
+            self.stats.lane_change_requests += 1
         self._retarget(task)
         self._feedback = None
 

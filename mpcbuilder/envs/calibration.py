@@ -4,7 +4,7 @@ Not MPC Builder: a cheap stand-in loop for calibrating the offline planner
 (:class:`planner.hurried.HurriedDriverPlanner`) before the real closed loop exists. The ego
 is driven in the continuous :class:`~mpcbuilder.envs.highway.HighwayAdapter` by
 :class:`SimpleDriver` (an IDM speed rule and highway-env's own lane-change steering law), and
-lane-change decisions go through :func:`measure_unsafe_fraction`'s crude emulation of the
+lane-change decisions go through :func:`measure_unsafe_fraction`'s rough emulation of the
 MPC Switcher (Algorithm 2 with a crude iOCP): a decision that is unsafe now waits up to
 ``max_assist`` steps while the ego's speed is nudged to open the gap, then is executed
 (feedback FEASIBLE) or dropped (feedback REJECTED).
@@ -123,6 +123,9 @@ class CalibrationResult:
       rejected: lane changes dropped after ``max_assist`` steps.
       crashes: episodes that ended in a collision.
       steps: control steps simulated.
+      gap_draws: too-small gaps the planner met and drew its recklessness for (from
+        ``Decision.info["gap_draws"]``, 0 for planners that do not report it).
+      recklessness: the planner's recklessness (from ``Decision.info``), nan if unknown.
     """
 
     episodes: int
@@ -133,6 +136,8 @@ class CalibrationResult:
     rejected: int
     crashes: int
     steps: int
+    gap_draws: int = 0
+    recklessness: float = math.nan
 
     @property
     def unsafe_fraction(self) -> float:
@@ -140,6 +145,19 @@ class CalibrationResult:
         if self.lane_change_decisions == 0:
             return math.nan
         return self.unsafe_decisions / self.lane_change_decisions
+
+    def predicted_fraction(self, recklessness: float | None = None) -> float:
+        """Unsafe fraction expected at ``recklessness`` from the draw counts (less noisy).
+
+        Each too-small gap met turns into an unsafe decision with probability p, so the
+        expected unsafe count is ``p * gap_draws`` against ``safe`` lane-change decisions:
+        ``p D / (S + p D)``. Exact in expectation for the run's own p; for a nearby p it
+        assumes the traffic the planner meets does not change much.
+        """
+        p = self.recklessness if recklessness is None else recklessness
+        safe = self.lane_change_decisions - self.unsafe_decisions
+        expected = p * self.gap_draws
+        return expected / (safe + expected) if safe + expected > 0 else math.nan
 
 
 def measure_unsafe_fraction(
@@ -180,9 +198,11 @@ def measure_unsafe_fraction(
             "rejected",
             "crashes",
             "steps",
+            "gap_draws",
         ),
         0,
     )
+    recklessness = math.nan
     with HighwayAdapter(config) as env:
         for seed in seeds:
             planner = make_planner()
@@ -195,6 +215,8 @@ def measure_unsafe_fraction(
             while not env.done:
                 decision = planner.plan(obs, feedback)
                 totals["decisions"] += 1
+                totals["gap_draws"] += int(decision.info.get("gap_draws", 0))
+                recklessness = float(decision.info.get("recklessness", recklessness))
                 command = decision.command
                 feedback = None
                 pending: Command | None = None
@@ -231,7 +253,7 @@ def measure_unsafe_fraction(
                     obs, info = env.step(*driver.control(obs, lane))
             totals["steps"] += env.steps
             totals["crashes"] += bool(info is not None and info.crashed)
-    return CalibrationResult(**totals)
+    return CalibrationResult(**totals, recklessness=recklessness)
 
 
 def _main() -> None:  # pragma: no cover - a measurement, run by hand
@@ -241,9 +263,9 @@ def _main() -> None:  # pragma: no cover - a measurement, run by hand
     from planner.hurried import HurriedDriverPlanner
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument("--seeds", type=int, default=16)
     parser.add_argument("--plan-every", type=int, default=20)
-    parser.add_argument("--recklessness", type=float, nargs="+", default=[0.0, 0.1, 0.25, 0.5, 1.0])
+    parser.add_argument("--recklessness", type=float, nargs="+", default=[0.05, 1.0])
     args = parser.parse_args()
     for p in args.recklessness:
         t0 = time.perf_counter()
@@ -255,7 +277,8 @@ def _main() -> None:  # pragma: no cover - a measurement, run by hand
         print(
             f"p={p:.2f} LC={res.lane_change_decisions} unsafe={res.unsafe_decisions} "
             f"frac={res.unsafe_fraction:.3f} executed={res.executed} rejected={res.rejected} "
-            f"crashes={res.crashes}/{res.episodes} steps={res.steps} "
+            f"crashes={res.crashes}/{res.episodes} steps={res.steps} draws={res.gap_draws} "
+            f"predicted={res.predicted_fraction():.3f} "
             f"({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )

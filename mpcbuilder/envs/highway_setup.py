@@ -61,7 +61,7 @@ def highway_builder(
     literal: bool = False,
     use_switcher: bool = True,
     n_max: int = 50,
-    rho: tuple[float, float] = (1.0, 1.0),
+    rho: tuple[float, float] = (3.0, 3.0),
     n_slots: int = 6,
     **assigner_options: float,
 ) -> MPCBuilder:

@@ -8,15 +8,20 @@ import numpy as np
 from mpcbuilder._pytree import check_shape, convert_fields, pytree_dataclass, static
 from mpcbuilder.primitive import DELTA, Array, Primitive, Shape, Stage
 
-#: Default weights ``Q = (y, theta, theta_dot, delta, delta_dot)`` of LK and LC.
-#: Tuned for MPPI with the paper's white sampling noise (std 0.1 rad on delta): the spread
-#: of sample costs must stay near the temperature (10), or all weight falls on one sample.
-#: With these, a 4 m lane change at 25 m/s on an empty road reaches the target lane (within
-#: 0.5 m) in about 1.2 s with a peak heading of 0.18 rad and no overshoot (K = 1024,
-#: lambda = 10). A weaker y weight (0.2) gives a gentler change but lets the car drift
-#: while a large constraint penalty dominates the sample costs (an iOCP), a stronger one
-#: (1.0) changes lanes in 0.85 s at 0.22 rad.
-LATERAL_WEIGHTS = (0.5, 50.0, 2.0, 1.0, 0.05)
+#: Default weights ``Q = (y, theta, theta_dot, delta, delta_dot)`` of LC. Tuned for MPPI
+#: with the paper's white sampling noise (std 0.1 rad on delta): the spread of sample costs
+#: must stay near the temperature (10), or all weight falls on one sample. With these, a
+#: 4 m lane change at 25 m/s on an empty road reaches the target lane (within 0.5 m) in
+#: about 1.2 s with a peak heading of 0.18 rad and no overshoot (K = 1024, lambda = 10).
+LANE_CHANGE_WEIGHTS = (0.5, 50.0, 2.0, 1.0, 0.05)
+#: Default weights of LK: ten times stiffer in y and twice in heading than LC. Lane keeping
+#: must hold the lane while another cost term dominates: in an iOCP whose target gap is
+#: closed, LC's weights let MPPI trade 3.5 m of lateral drift for longitudinal distance
+#: (heading away reduces forward speed); these keep it within 0.5 m, settle a 1 m offset
+#: in 0.65 s without overshoot, and still allow an evasive move when a vehicle's keep-out
+#: penalty (mu = 100 per step) is at stake (tests/test_highway_loop.py, seed 3).
+LANE_KEEP_WEIGHTS = (5.0, 100.0, 4.0, 1.0, 0.05)
+
 #: Road bounds on the ego centre for highway-env's 3-lane road (centres 0, 4, 8 m, lanes
 #: 4 m wide, road from -2 to 10 m), keeping the 2 m wide car on the asphalt.
 ROAD_Y_MIN, ROAD_Y_MAX = -1.0, 9.0
@@ -63,13 +68,13 @@ class LaneKeep(Primitive):
 
     Attributes:
       y_ref: lane-centre y [m], default 0.
-      weights: ``Q``, default ``LATERAL_WEIGHTS = (0.5, 50, 2, 1, 0.05)``.
+      weights: ``Q``, default ``LANE_KEEP_WEIGHTS = (5, 100, 4, 1, 0.05)``.
       y_min, y_max: bounds on the ego centre y [m], default -1 and 9 (3-lane road).
       delta_min, delta_max: steering bounds [rad], default -0.3 and 0.3.
     """
 
     y_ref: Array = 0.0
-    weights: Array = LATERAL_WEIGHTS
+    weights: Array = LANE_KEEP_WEIGHTS
     y_min: Array = ROAD_Y_MIN
     y_max: Array = ROAD_Y_MAX
     delta_min: Array = -DELTA_BOUND
@@ -111,7 +116,8 @@ class LaneChange(Primitive):
       gap_active: which gap slots hold a vehicle, shape ``(n_gap,)``.
       d_safe_lc: minimum centre-to-centre longitudinal distance [m], default 10
         (a 5 m bumper gap for 5 m cars).
-      weights, y_min, y_max, delta_min, delta_max: as in :class:`LaneKeep`.
+      weights: ``Q``, default ``LANE_CHANGE_WEIGHTS = (0.5, 50, 2, 1, 0.05)``.
+      y_min, y_max, delta_min, delta_max: as in :class:`LaneKeep`.
       n_gap: number of gap slots (static), default 2.
     """
 
@@ -120,7 +126,7 @@ class LaneChange(Primitive):
     gap_v: Array | None = None
     gap_active: Array | None = None
     d_safe_lc: Array = 10.0
-    weights: Array = LATERAL_WEIGHTS
+    weights: Array = LANE_CHANGE_WEIGHTS
     y_min: Array = ROAD_Y_MIN
     y_max: Array = ROAD_Y_MAX
     delta_min: Array = -DELTA_BOUND
