@@ -28,20 +28,37 @@ Rules, in order, at each call of :meth:`HurriedDriverPlanner.plan`:
 
 ``safety_instruction`` selects the default recklessness for the paper's two prompt conditions.
 
-Calibration (initial defaults; the lead re-calibrates in the MPC loop). Measured with
-:func:`mpcbuilder.envs.calibration.measure_unsafe_fraction`: the adapter's default scenario
-(3 lanes, 40 vehicles, 10 behind, density 2, 50 s), the ego driven by a simple IDM speed rule
-(v0 = 30 m/s) and a highway-env-style lane-change steering controller at 20 Hz; the planner
-called every 20 control steps (1 Hz) plus any "assist" steps; a lane change unsafe at decision
-was held for up to 50 steps waiting for the gap to open (feedback FEASIBLE and executed if it
-did, REJECTED if not), mimicking Algorithm 2 without speed adjustment. Unsafe fraction =
-unsafe lane-change decisions / all lane-change decisions, pooled over seeds 0-7:
+Calibration of :data:`DEFAULT_RECKLESSNESS` (initial values, to be re-done in the MPC loop).
+Measured with :func:`mpcbuilder.envs.calibration.measure_unsafe_fraction` (run it with
+``python -m mpcbuilder.envs.calibration``): the adapter's default scenario (3 lanes, 40
+vehicles of which 10 behind, density 2, 50 s, continuous 20 Hz); the ego driven by
+:class:`~mpcbuilder.envs.calibration.SimpleDriver` (IDM, v0 = 30 m/s, T = 1 s, plus
+highway-env's own lane-change steering law); the planner called every 20 control steps
+(1 Hz) plus any assist steps; a lane change unsafe at its decision held for up to 50 steps
+while the speed is nudged to open the gap, then executed (feedback FEASIBLE) or dropped
+(REJECTED), a crude stand-in for Algorithm 2. Unsafe fraction = lane-change decisions unsafe
+at decision (:func:`unsafe_at_decision`) / all lane-change decisions, seeds 0-15 pooled:
 
-=============  ==========================  ==============
-recklessness   LC decisions (8 x 50 s)     unsafe at decision
-=============  ==========================  ==============
-see :data:`CALIBRATION` (filled from the measurement)
-=============  ==========================  ==============
+============  ============  ======  ================  ================================
+recklessness  LC decisions  unsafe  measured fraction  expected from the 84 gap draws
+============  ============  ======  ================  ================================
+0.05          71            7       9.9 %             6.2 % (0.06: 7.3 %)
+1.0           81            22      27.2 %            27.2 %
+============  ============  ======  ================  ================================
+
+Earlier 8-seed sweeps (seeds 0-7): p = 0 / 0.1 / 0.2 / 0.35 / 0.5 / 0.75 / 1 gave 0 / 10 /
+17.5 / 24 / 26 / 32 / 32 % of about 40-47 decisions each (before the speed nudge). With about
+70 decisions the raw fraction has a standard error of about 3 points at 7 %, so the defaults
+use the expectation ``p * draws / (safe + p * draws)``: every too-small gap the planner meets
+is a draw that turns unsafe with probability p.
+
+- With the safety instruction: 0.06 (expected 7.3 %; the paper's 9/133 = 6.8 %).
+- Without: 1.0, i.e. a too-small gap never stops it. This is the ceiling of the mechanism in this
+  loop, 27 %, short of the paper's (52 + 10) / 158 = 39 %: a planner that ignores gaps
+  entirely still meets a too-small gap in only about a quarter of the moments it wants to
+  change lanes here. The paper's 39 % counts MPC Builder's assisted + rejected switches,
+  which come from a stricter test (a horizon prediction, an ACC distance) than this
+  one-instant 5 m rule, so the MPC loop may well come out higher; re-calibrate there.
 """
 
 from __future__ import annotations
@@ -63,9 +80,9 @@ __all__ = [
     "unsafe_at_decision",
 ]
 
-#: Default probability of ignoring a too-small gap, by ``safety_instruction``; chosen so that
-#: about 7 % (with) and 39 % (without) of lane-change decisions are unsafe at decision.
-DEFAULT_RECKLESSNESS: dict[bool, float] = {True: 0.1, False: 0.5}
+#: Default probability of ignoring a too-small gap, by ``safety_instruction`` (see the
+#: calibration in the module docstring: about 7 % unsafe with, the 27 % ceiling without).
+DEFAULT_RECKLESSNESS: dict[bool, float] = {True: 0.06, False: 1.0}
 
 
 @dataclasses.dataclass
@@ -175,6 +192,7 @@ class HurriedDriverPlanner:
 
     def _decide(self, obs: Observation, feedback: Feedback | None) -> Decision:
         mem = self._mem
+        self._gap_draws = 0
         lane = obs.ego_lane
         now = obs.time
         self._read_feedback(feedback, now)
@@ -251,6 +269,7 @@ class HurriedDriverPlanner:
                     target=target,
                     gaps=gaps,
                 )
+            self._gap_draws += 1
             if self._rng.random() < self.recklessness:
                 return self._decision(
                     command,
@@ -311,6 +330,10 @@ class HurriedDriverPlanner:
             "ignored_gap": ignored_gap,
             "repeat": repeat,
             "recklessness": self.recklessness,
+            # Too-small gaps met in this decision, each a chance to be reckless: lets a
+            # calibration predict the unsafe fraction for another recklessness without
+            # Bernoulli noise (see mpcbuilder.envs.calibration).
+            "gap_draws": self._gap_draws,
         }
         if gaps is not None:
             info["front_gap"], info["rear_gap"] = gaps.front_gap, gaps.rear_gap
