@@ -21,8 +21,16 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from mpcbuilder._pytree import DTYPE, as_float, convert_fields, pytree_dataclass, static
+from mpcbuilder._pytree import (
+    DTYPE,
+    as_float,
+    convert_fields,
+    is_concrete,
+    pytree_dataclass,
+    static,
+)
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
 from mpcbuilder.primitive import Array
@@ -49,7 +57,8 @@ class MPPIParams:
         Why: when one cost term (a constraint penalty, say) spreads the sample costs far
         beyond λ, all weight falls on one sample, and that sample's steering noise is
         applied as it is. Averaging over a floor of samples keeps the channels the big term
-        does not care about smooth.
+        does not care about smooth. Whether the floor exists is structure (decided from
+        ``min_ess != 0`` at construction), its value a traced number.
     """
 
     temperature: Array = 10.0
@@ -58,10 +67,17 @@ class MPPIParams:
     min_ess: Array = 0.0
     num_samples: int = static(1024)
     include_nominal: bool = static(True)
+    ess_floor: bool | None = static(None)  # derived: is min_ess > 0 (structure, like shaping)
 
     def __post_init__(self) -> None:
         if self.penalty is None:
             object.__setattr__(self, "penalty", Penalty())
+        if self.ess_floor is None:
+            m = self.min_ess
+            off = (isinstance(m, (int, float)) and m == 0) or (
+                is_concrete(m) and not np.any(np.asarray(m))
+            )
+            object.__setattr__(self, "ess_floor", not off)
         convert_fields(self, ("temperature", "noise_std", "min_ess"))
         if isinstance(self.num_samples, int) and self.num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
@@ -135,14 +151,21 @@ def mppi_step(
     costs = ocp.mppi_costs(x0, samples, state.u_prev, params.penalty)
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     best = jnp.min(costs)
-    w = _weights(costs - best, params.temperature, params.min_ess * k)
+    if params.ess_floor:
+        w = _weights(costs - best, params.temperature, params.min_ess * k)
+    else:
+        w = jnp.exp(-(costs - best) / params.temperature)
+        w = w / jnp.sum(w)
     new = jnp.einsum("k,nmk->nm", w, samples)
     traj = ocp.rollout(x0, new, state.u_prev)
+    # The nominal's MPPI cost from its rollout (one penalty over the whole g, h per stage
+    # gives the same numbers as the per-group sum), instead of rolling it out again.
+    stage_penalty = jax.vmap(params.penalty)(traj.g, traj.h)
     result = MPPIResult(
         u=new[0],
         nominal=new,
         trajectory=traj,
-        cost=ocp.mppi_cost(x0, new, state.u_prev, params.penalty),
+        cost=jnp.sum(traj.cost) + jnp.sum(stage_penalty),
         min_cost=best,
         mean_cost=jnp.mean(costs),
         ess=1.0 / jnp.sum(w * w),
