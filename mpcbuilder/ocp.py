@@ -295,12 +295,19 @@ class OCP:
         k = samples.shape[-1]
         x0 = self.initial_state(x0)
         u_prev = jnp.zeros((self.n_u,), DTYPE) if u_prev is None else jnp.asarray(u_prev, DTYPE)
-        batch = lambda v: jnp.broadcast_to(v[..., None], (*jnp.shape(v), k))  # noqa: E731
+        # States the inputs never reach (surrounding vehicles at constant velocity) are the
+        # same for every sample: keep them unbatched, one (n_slots,) row instead of K.
+        moved = self.input_driven_states(x0, u_prev)
+        axes = {n: -1 if n in moved else None for n in x0}
+        x0 = {
+            n: jnp.broadcast_to(v[..., None], (*v.shape, k)) if n in moved else v
+            for n, v in x0.items()
+        }
         stage_cost = lambda s: self.mppi_stage_cost(s, penalty)  # noqa: E731
         step = jax.vmap(
             lambda x, up, u, t: self._stage(x, up, u, t, stage_cost),
-            in_axes=(-1, -1, -1, None),
-            out_axes=-1,
+            in_axes=(axes, -1, -1, None),
+            out_axes=(axes, -1),
         )
 
         def body(carry, inputs):
@@ -309,12 +316,39 @@ class OCP:
             x_next, c = step(x, up, u, t)
             return (x_next, u, total + c), None
 
-        carry = (jax.tree.map(batch, x0), batch(u_prev), jnp.zeros((k,), DTYPE))
+        u_prev = jnp.broadcast_to(u_prev[:, None], (self.n_u, k))
+        carry = (x0, u_prev, jnp.zeros((k,), DTYPE))
         (x_n, u_last, total), _ = jax.lax.scan(body, carry, (samples, self._times()))
         terminal = jax.vmap(
-            lambda x, u: self._terminal(x, u, stage_cost), in_axes=(-1, -1), out_axes=-1
+            lambda x, u: self._terminal(x, u, stage_cost), in_axes=(axes, -1), out_axes=-1
         )(x_n, u_last)
         return total + terminal
+
+    def input_driven_states(self, x0: Mapping[str, Array], u: Array) -> frozenset[str]:
+        """Names of the states whose trajectory depends on the inputs (structure only).
+
+        A forward dependency pass over the dynamics' jaxpr, iterated to a fixed point
+        (a state driven by an input-driven state is input-driven too). Conservative: an
+        equation with any dependent input makes all its outputs dependent.
+        """
+        names = list(x0)
+
+        def derivatives(u, *xs):
+            dx = self.model.dynamics(dict(zip(names, xs, strict=True)), u)
+            return tuple(dx.get(n, jnp.zeros_like(x)) for n, x in zip(names, xs, strict=True))
+
+        jaxpr = jax.make_jaxpr(derivatives)(u, *(x0[n] for n in names)).jaxpr
+        moved: set[str] = set()
+        while True:
+            tainted = {id(jaxpr.invars[0])}
+            tainted |= {id(v) for n, v in zip(names, jaxpr.invars[1:], strict=True) if n in moved}
+            for eqn in jaxpr.eqns:
+                if any(id(v) in tainted for v in eqn.invars):  # literals are never tainted
+                    tainted |= {id(v) for v in eqn.outvars}
+            now = {n for n, v in zip(names, jaxpr.outvars, strict=True) if id(v) in tainted}
+            if now <= moved:
+                return frozenset(moved)
+            moved |= now
 
     def replace(self, **changes: Any) -> OCP:
         """A copy with some fields changed (numbers or structure)."""

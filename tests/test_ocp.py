@@ -371,3 +371,12 @@ def test_replace_keeps_the_structure_for_numbers_only(odometer):
     assert ocp.replace(horizon=10).rollout(X0, np.zeros((10, 2))).cost.shape == (11,)
     with_acc = ocp.replace(model=ocp.model + AdaptiveCruise(x_lead=50.0, v_lead=20.0))
     assert with_acc.model.n_g == ocp.model.n_g + 3
+
+
+def test_input_driven_states_are_found_by_dependency():
+    # The ego moves with the inputs; the surrounding vehicles (constant velocity) and a
+    # state that no dynamics touches do not.
+    ocp = OCP(KinematicBicycle() + LaneKeep() + SurroundingVehicles(n_slots=2))
+    x0 = ocp.initial_state({"x": 0.0, "y": 0.0, "theta": 0.0, "v": 20.0})
+    moved = ocp.input_driven_states(x0, jnp.zeros(2))
+    assert moved == {"x", "y", "theta", "v"}
