@@ -224,9 +224,12 @@ def _planner_choice(args: argparse.Namespace) -> PlannerChoice:
 
 def _planner_description(choice: PlannerChoice) -> str:
     if choice.kind == "offline":
+        from planner.hurried import DEFAULT_RECKLESSNESS
+
+        with_, without = DEFAULT_RECKLESSNESS[True], DEFAULT_RECKLESSNESS[False]
         return (
             "the offline emulation of a hurried LVLM (`planner.hurried`; recklessness "
-            "0.1 with the safety instruction, 0.5 without)"
+            f"{with_:g} with the safety instruction, {without:g} without)"
         )
     vision = "image + text" if choice.vision else "text only"
     if choice.kind == "openai":

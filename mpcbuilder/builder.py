@@ -67,6 +67,7 @@ class BuilderStats:
     rejected: int = 0
     refused: int = 0  # no such lane
     completed: int = 0
+    aborted: int = 0  # accepted, then infeasible before the ego left its lane
 
 
 _SHARED: dict[tuple[Any, bool], StructureCache] = {}
@@ -279,6 +280,8 @@ class MPCBuilder:
         violation = None if feasible else out.feasibility.violation(target_ocp)
         switching = self._target != self._task
         status = self._advance(mode, switching, violation)
+        if not feasible and not switching and self._executing_lane_change(obs):
+            self._abort(violation)
         if self._task.is_lane_change and self._reached(self._task, obs):
             self.stats.completed += 1
             self._task = self._target = Task.keep(self._task.lane)
@@ -304,7 +307,9 @@ class MPCBuilder:
                     self.stats.assisted += 1
                 else:
                     self.stats.accepted_directly += 1
-            if switching or self._feedback is None:
+            # Feedback is about the planner's last command: a switch the builder made on its
+            # own (back to the origin lane after an abort) must not overwrite it.
+            if (switching and command is self._last_command) or self._feedback is None:
                 self._feedback = Feedback(command, SwitchStatus.FEASIBLE, self._request_iocp)
             self._task = self._target
             self._n_iocp = self._request_iocp = 0
@@ -325,6 +330,31 @@ class MPCBuilder:
         self._target = self._task
         self._n_iocp = self._request_iocp = 0
         return SwitchStatus.REJECTED
+
+    def _executing_lane_change(self, obs: Observation) -> bool:
+        """A lane change is being executed and the ego has not left its origin lane yet."""
+        task = self._task
+        return (
+            self.use_switcher
+            and task.is_lane_change
+            and self._target == task
+            and obs.ego_lane == task.origin
+        )
+
+    def _abort(self, violation: Violation | None) -> None:
+        """The lane change being executed turned infeasible (a car closing in the target
+        lane) before the ego left its lane: switch back to keeping the origin lane.
+
+        Beyond the paper, whose switcher only guards the moment of switching: without
+        this, the iOCP of the lane change with itself holds the car on the lane line while
+        the target lane's traffic passes alongside. The switch back is checked like any
+        other; the planner is told the command was rejected, and may ask again.
+        """
+        task = self._task
+        self.stats.aborted += 1
+        self._feedback = Feedback(task.command, SwitchStatus.REJECTED, 0, violation)
+        self._target = Task.keep(task.origin)
+        self._n_iocp = self._request_iocp = 0
 
     @staticmethod
     def _reached(task: Task, obs: Observation) -> bool:

@@ -44,6 +44,7 @@ from benchmarks.experiment.runner import (  # noqa: E402
 )
 from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP, SEEDS  # noqa: E402
 from benchmarks.experiment.stats import bootstrap_ci, wilson  # noqa: E402
+from planner.hurried import DEFAULT_RECKLESSNESS  # noqa: E402
 
 SEEDS_UNDER_TEST = (100, 101)
 STEPS = 60
@@ -118,7 +119,8 @@ def test_row_values_are_consistent(experiment):
         assert r["planning_steps"] >= 1 and r["planner_fallbacks"] == 0
         # Travel distance is the x progress: at most the top speed (~30 m/s) times the time.
         assert 0 < r["travel_distance_m"] < 35.0 * r["sim_time_s"]
-        assert r["planner"]["kind"] == "offline" and r["planner"]["recklessness"] == 0.1
+        assert r["planner"]["kind"] == "offline"
+        assert r["planner"]["recklessness"] == DEFAULT_RECKLESSNESS[True]
         assert r["planner"]["speed_commands"] == (r["method"] == "pid")
         if r["method"] == "pid":
             # A plan every second of the 20 Hz loop.
@@ -303,21 +305,22 @@ def test_spec_keys_follow_the_resolved_settings():
     main = episode_specs([CONDITIONS["main"]], [100])
     keys = {s.method: s.key for s in main}
     # The sweep point equal to the default recklessness is the same episode.
-    swept = episode_specs([sweep_condition(0.1)], [100])
+    default = DEFAULT_RECKLESSNESS[True]
+    swept = episode_specs([sweep_condition(default)], [100])
     assert {s.method: s.key for s in swept} == keys
-    assert all(s.condition == "reckless_0.1" for s in swept)
+    assert all(s.condition == f"reckless_{default:g}" for s in swept)
     # Switching the iOCP off changes the proposed method's episode only.
     no_iocp = episode_specs([CONDITIONS["no_iocp"]], [100])
     assert [s.method for s in no_iocp] == ["mpcbuilder"]
     assert no_iocp[0].key != keys["mpcbuilder"] and no_iocp[0].builder["n_max"] == 0
     # No safety instruction: a more reckless planner for every method.
     no_safety = episode_specs([CONDITIONS["no_safety"]], [100])
-    assert all(s.planner["recklessness"] == 0.5 for s in no_safety)
+    assert all(s.planner["recklessness"] == DEFAULT_RECKLESSNESS[False] for s in no_safety)
     assert {s.key for s in no_safety}.isdisjoint(keys.values())
     # The episode length and the seed are part of the episode.
     assert episode_specs([CONDITIONS["main"]], [100], max_steps=60)[0].key != main[0].key
     assert episode_specs([CONDITIONS["main"]], [101])[0].key != main[0].key
-    assert 0.1 in RECKLESSNESS_SWEEP and 0.5 in RECKLESSNESS_SWEEP
+    assert set(DEFAULT_RECKLESSNESS.values()) <= set(RECKLESSNESS_SWEEP)
 
 
 def test_full_flag_asks_for_every_ablation():

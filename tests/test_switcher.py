@@ -180,3 +180,25 @@ def test_builder_runs_on_the_shooting_solver_too():
         sim.step(u)
         assert np.all(np.isfinite(u))
     assert statuses[:4] == [SwitchStatus.ASSISTED] * 3 + [SwitchStatus.REJECTED]
+
+
+def test_lane_change_turning_infeasible_before_leaving_the_lane_is_aborted():
+    # Accepted (the fast car behind in lane 0 is 30 m back), then the car closes in at
+    # 15 m/s: the lane change's own check fails while the ego is still in lane 1, so the
+    # builder switches back to keeping lane 1 and tells the planner.
+    sim = SceneSim([0, 4, 0, 25], [[-30, 0, 40, 0]])
+    b = make_builder()
+    b.reset(sim.obs())
+    u, rep = b.step(sim.obs(), Command.LANE_LEFT)
+    assert rep.status is SwitchStatus.FEASIBLE and b.task.is_lane_change
+    min_y_near = np.inf
+    for _ in range(60):
+        u, rep = b.step(sim.obs())
+        sim.step(u)
+        if abs(sim.vehicles[0, 0] - sim.ego[0]) < 10.0:
+            min_y_near = min(min_y_near, sim.ego[1])
+    assert b.stats.aborted == 1
+    assert b.task == Task.keep(1)
+    assert b.feedback().status is SwitchStatus.REJECTED
+    assert min_y_near > 2.5  # stayed in its lane while the car passed
+    assert abs(sim.ego[1] - 4.0) < 0.5

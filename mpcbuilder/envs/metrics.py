@@ -106,6 +106,7 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "assisted": int(stats.get("assisted", 0)),
         "rejected": int(stats.get("rejected", 0)),
         "refused": int(stats.get("refused", 0)),
+        "aborted": int(stats.get("aborted", 0)),
         "min_front_gap_m": float(np.min(own_front)) if own_front.size else math.inf,
         "min_ttc_s": float(np.min(arr["ttc"])) if arr["ttc"].size else math.inf,
         "rms_jerk_mps3": float(np.sqrt(np.mean(jerk**2))) if jerk.size else 0.0,
