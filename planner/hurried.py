@@ -28,7 +28,7 @@ Rules, in order, at each call of :meth:`HurriedDriverPlanner.plan`:
 
 ``safety_instruction`` selects the default recklessness for the paper's two prompt conditions.
 
-Calibration of :data:`DEFAULT_RECKLESSNESS` (initial values, to be re-done in the MPC loop).
+Calibration of :data:`DEFAULT_RECKLESSNESS`, first in a stand-in loop.
 Measured with :func:`mpcbuilder.envs.calibration.measure_unsafe_fraction` (run it with
 ``python -m mpcbuilder.envs.calibration``): the adapter's default scenario (3 lanes, 40
 vehicles of which 10 behind, density 2, 50 s, continuous 20 Hz); the ego driven by
@@ -52,13 +52,15 @@ Earlier 8-seed sweeps (seeds 0-7): p = 0 / 0.1 / 0.2 / 0.35 / 0.5 / 0.75 / 1 gav
 use the expectation ``p * draws / (safe + p * draws)``: every too-small gap the planner meets
 is a draw that turns unsafe with probability p.
 
-- With the safety instruction: 0.06 (expected 7.3 %; the paper's 9/133 = 6.8 %).
-- Without: 1.0, i.e. a too-small gap never stops it. This is the ceiling of the mechanism in this
-  loop, 27 %, short of the paper's (52 + 10) / 158 = 39 %: a planner that ignores gaps
-  entirely still meets a too-small gap in only about a quarter of the moments it wants to
-  change lanes here. The paper's 39 % counts MPC Builder's assisted + rejected switches,
-  which come from a stricter test (a horizon prediction, an ACC distance) than this
-  one-instant 5 m rule, so the MPC loop may well come out higher; re-calibrate there.
+Re-calibrated in the MPC loop (LVLM-MPCBuilder, experiment seeds from 100, 1000 steps,
+``python benchmarks/paper_table.py --no-safety-instruction``; a first run, 30 episodes with
+the instruction and 14 without): at recklessness 0.06, 2 of 89 lane-change decisions
+(2.2 %) were unsafe at decision; at 1.0 without the instruction, 20 of 53 (38 %), so about p = 0.38 of the moments this planner wants a lane
+change have a too-small gap here. The unsafe fraction is ``r p / (1 - p + r p)``, which is
+7 % at r = 0.12.
+
+- With the safety instruction: 0.12 (the paper's GPT-4o: 9/133 = 6.8 %).
+- Without: 1.0, i.e. a too-small gap never stops it (the paper: (52 + 10) / 158 = 39 %).
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ __all__ = [
 
 #: Default probability of ignoring a too-small gap, by ``safety_instruction`` (see the
 #: calibration in the module docstring: about 7 % unsafe with, the 27 % ceiling without).
-DEFAULT_RECKLESSNESS: dict[bool, float] = {True: 0.06, False: 1.0}
+DEFAULT_RECKLESSNESS: dict[bool, float] = {True: 0.12, False: 1.0}
 
 
 @dataclasses.dataclass

@@ -26,7 +26,7 @@ SEEDS: tuple[int, ...] = (
 QUICK_SEEDS: tuple[int, ...] = SEEDS[:2]
 
 #: Recklessness values of the offline planner's sweep (probability of asking for a lane
-#: change although the target-lane gap is too small). 0.06 and 1.0 are the planner's
+#: change although the target-lane gap is too small). 0.12 and 1.0 are the planner's
 #: defaults with and without the safety instruction (planner.hurried.DEFAULT_RECKLESSNESS),
 #: so those points reuse the Table II and Table III episodes instead of running them twice.
-RECKLESSNESS_SWEEP: tuple[float, ...] = (0.0, 0.06, 0.25, 0.5, 1.0)
+RECKLESSNESS_SWEEP: tuple[float, ...] = (0.0, 0.12, 0.25, 0.5, 1.0)
