@@ -360,8 +360,13 @@ def test_clip_to_the_input_bounds():
 
 
 def test_clip_under_strict_rank_promotion():
+    # Broadcasting U explicitly: no implicit rank promotion, for either input layout.
     ocp = OCP(KinematicBicycle())
-    ocp.clip(jnp.zeros((N, 2)))
+    with jax.numpy_rank_promotion("raise"):
+        clipped = ocp.clip(jnp.full((N, 2), 9.0))
+        batched = ocp.clip(jnp.full((N, 2, 7), -9.0), axis=1)
+    np.testing.assert_allclose(clipped, np.broadcast_to(np.asarray(ocp.u_max), (N, 2)))
+    np.testing.assert_allclose(batched[:, :, 0], np.broadcast_to(np.asarray(ocp.u_min), (N, 2)))
 
 
 def test_replace_keeps_the_structure_for_numbers_only(odometer):
