@@ -63,6 +63,17 @@ def is_concrete(value: Any) -> bool:
     )
 
 
+def is_known_zero(value: Any) -> bool:
+    """True when ``value`` is a concrete number (or array) that is all zeros.
+
+    For fields whose *presence* is structure (a term compiled in only when its weight is
+    nonzero) while the weight itself is a traced number: a tracer is never a known zero.
+    """
+    if isinstance(value, (bool, int, float)):
+        return value == 0
+    return is_concrete(value) and not np.any(np.asarray(value))
+
+
 def convert_fields(obj: Any, floats: tuple[str, ...] = (), bools: tuple[str, ...] = ()) -> None:
     """Convert the named fields of a frozen dataclass in place (for ``__post_init__``)."""
     for name in floats:

@@ -70,6 +70,11 @@ class BuilderStats:
     aborted: int = 0  # accepted, then infeasible before the ego left its lane
 
 
+def _ego_state(obs: Observation) -> dict[str, np.ndarray]:
+    """The measured ego state ``x(t)`` as the OCPs' named float32 components."""
+    return dict(zip(("x", "y", "theta", "v"), obs.ego.astype(np.float32), strict=True))
+
+
 _SHARED: dict[tuple[Any, bool], StructureCache] = {}
 
 
@@ -190,7 +195,7 @@ class MPCBuilder:
         for scene in scenes:
             ocps = {t: self.composer(self.assigner.assign(t, scene)) for t in (keep, change)}
             state = self.solver.init(ocps[keep], 0)
-            x0 = dict(zip(("x", "y", "theta", "v"), scene.ego.astype(np.float32), strict=True))
+            x0 = _ego_state(scene)
             for prev, target in pairs:
                 if self.use_switcher:
                     args = (
@@ -253,7 +258,7 @@ class MPCBuilder:
         self._require_reset()
         if command is not None and command != self._last_command:
             self.request(command, obs)
-        x0 = dict(zip(("x", "y", "theta", "v"), obs.ego.astype(np.float32), strict=True))
+        x0 = _ego_state(obs)
         target_ocp = self.composer(self.assigner.assign(self._target, obs))
         params = self.solver.params
         if self.use_switcher:

@@ -21,14 +21,13 @@ from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mpcbuilder._pytree import (
     DTYPE,
     as_float,
     check_shape,
     convert_fields,
-    is_concrete,
+    is_known_zero,
     pytree_dataclass,
     static,
 )
@@ -71,11 +70,7 @@ class Penalty:
         if self.count not in ("each", "any"):
             raise ValueError(f"count must be 'each' or 'any', got {self.count!r}")
         if self.shaped is None:
-            q = self.quadratic
-            shaped = not (isinstance(q, (int, float)) and q == 0) and not (
-                is_concrete(q) and not np.any(np.asarray(q))
-            )
-            object.__setattr__(self, "shaped", bool(shaped))
+            object.__setattr__(self, "shaped", not is_known_zero(self.quadratic))
         convert_fields(self, ("mu", "quadratic", "h_tol"))
 
     def __call__(self, g: Array, h: Array) -> Array:

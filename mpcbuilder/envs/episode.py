@@ -205,7 +205,7 @@ def run_episode(
             progress(k + 1)
         if _finished(log, info):
             break
-    _record_final(log, obs)
+    _record_scene(log, obs)
     if builder is not None:
         log.builder_stats = dataclasses.asdict(builder.stats)
     log.wall_s = time.perf_counter() - t0
@@ -231,20 +231,16 @@ def _check_setup(adapter: HighwayAdapter, builder: Any, cfg: LoopConfig) -> None
 
 
 def _record(log: EpisodeLog, obs: Observation, u, command: Command, status: int, lane: int):
-    log.t.append(obs.time)
-    log.ego.append(obs.ego.copy())
     log.u.append(np.asarray(u, float).copy())
-    log.lane.append(obs.ego_lane)
     log.task_lane.append(lane)
     log.command.append(command.value)
     log.status.append(status)
-    gaps = [lane_gaps(obs, i) for i in range(obs.n_lanes)]
-    log.gaps.append(np.array([[g.front_gap, g.rear_gap] for g in gaps]))
-    log.ttc.append(gaps[obs.ego_lane].ttc_front)
+    _record_scene(log, obs)
 
 
-def _record_final(log: EpisodeLog, obs: Observation) -> None:
-    # The state after the last step, so distances and lane changes include it.
+def _record_scene(log: EpisodeLog, obs: Observation) -> None:
+    """Time, ego, lane and the gaps in every lane (also for the state after the last step,
+    so that distances and lane changes include it)."""
     log.t.append(obs.time)
     log.ego.append(obs.ego.copy())
     log.lane.append(obs.ego_lane)

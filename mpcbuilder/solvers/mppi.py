@@ -21,13 +21,12 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mpcbuilder._pytree import (
     DTYPE,
     as_float,
     convert_fields,
-    is_concrete,
+    is_known_zero,
     pytree_dataclass,
     static,
 )
@@ -73,11 +72,7 @@ class MPPIParams:
         if self.penalty is None:
             object.__setattr__(self, "penalty", Penalty())
         if self.ess_floor is None:
-            m = self.min_ess
-            off = (isinstance(m, (int, float)) and m == 0) or (
-                is_concrete(m) and not np.any(np.asarray(m))
-            )
-            object.__setattr__(self, "ess_floor", not off)
+            object.__setattr__(self, "ess_floor", not is_known_zero(self.min_ess))
         convert_fields(self, ("temperature", "noise_std", "min_ess"))
         if isinstance(self.num_samples, int) and self.num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
