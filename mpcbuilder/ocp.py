@@ -39,6 +39,27 @@ U_MIN = (-5.0, -math.pi / 4)
 U_MAX = (5.0, math.pi / 4)
 
 
+#: Up to this many entries, :func:`sum_entries` adds them one by one.
+SMALL_SUM = 32
+
+
+def sum_entries(v: Array) -> Array:
+    """``jnp.sum(v)`` of a constraint vector, written as a chain of adds when it is short.
+
+    Why: under MPPI's ``vmap`` a reduction over a few constraint entries becomes a
+    reduction over the minor axis of a ``(K, n)`` array, which XLA:CPU emits as a kernel
+    of its own (a YNNPACK reduce); element-by-element adds fuse into the surrounding
+    elementwise kernel instead. Same value up to float summation order.
+    """
+    v = jnp.ravel(v)
+    if v.shape[0] > SMALL_SUM:
+        return jnp.sum(v)
+    total = jnp.zeros((), v.dtype)
+    for i in range(v.shape[0]):
+        total = total + v[i]
+    return total
+
+
 @pytree_dataclass
 class Penalty:
     """How MPPI turns constraints into cost (paper eq. 14), plus an opt-in shaping term.
@@ -80,10 +101,12 @@ class Penalty:
         if self.count == "any":
             n = jnp.max(g_viol, initial=0.0) + jnp.max(h_viol, initial=0.0)
         else:
-            n = jnp.sum(g_viol) + jnp.sum(h_viol)
+            n = sum_entries(g_viol) + sum_entries(h_viol)
         out = self.mu * n
         if self.shaped:
-            out = out + self.quadratic * (jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h))
+            out = out + self.quadratic * (
+                sum_entries(jnp.maximum(g, 0.0) ** 2) + sum_entries(h * h)
+            )
         return out
 
     def of(self, model: Primitive, s: Stage) -> Array:

@@ -66,15 +66,17 @@ def _place(adapter, dx: float, lane: int, speed: float):
 def test_idle_in_congestion_without_collision(builder):
     adapter = HighwayAdapter(HighwayConfig())
     log = run_episode(
-        adapter, FixedPlanner(Command.IDLE), builder, LoopConfig(max_steps=100), seed=3
+        adapter, FixedPlanner(Command.IDLE), builder, LoopConfig(max_steps=150), seed=3
     )
-    m = summarize(log, LANES, 100)
-    assert m["steps"] == 100 and not m["collision"] and not m["offroad"]
+    m = summarize(log, LANES, 150)
+    assert m["steps"] == 150 and not m["collision"] and not m["offroad"]
     assert m["min_front_gap_m"] > 0.0
-    # Seed 3 starts 7.6 m behind a leader that brakes hard: braking at the limit is not
-    # enough, and the controller evades into the free lane 0. Any such move must be safe.
+    # Seed 3 starts 7.6 m behind a leader that brakes hard: the IDLE target is infeasible
+    # at first, so the iOCP assists, and depending on the noise the controller may evade
+    # into the free lane 0. Any such move must be safe.
     assert all(e["safe"] for e in m["lane_change_events"])
-    # Cadence: a plan at t = 0, then after the iOCP steps plus 30 control steps.
+    # Cadence: a plan at t = 0, then after the iOCP steps plus 30 control steps (the first
+    # plan's iOCP phase can last tens of steps here, hence 150 steps for three plans).
     status = log.arrays()["status"]
     plans = [d.step for d in log.decisions]
     assert plans[0] == 0 and len(plans) >= 3

@@ -1,7 +1,9 @@
 """A hand-fused JAX MPPI step of the benchmark problem: the "abstraction overhead" reference.
 
 Exactly the library's maths (see :mod:`benchmarks.peers`) and exactly its algorithm —
-the same PRNG key handling and noise layout ``(N, 2, K)``, sample 0 kept at the nominal,
+the same PRNG (:mod:`mpcbuilder.noise`, Threefry-2x32 unrolled: what a hand-writer
+on XLA:CPU would pick after timing ``jax.random``'s rolled loop), key handling and noise
+layout ``(N, 2, K)``, sample 0 kept at the nominal,
 the same clip, weights and update — written the way one would by hand for this one
 problem: flat ``(K,)`` arrays per state component, no primitives, no dicts, no
 concatenated constraint vectors, the constraint count summed directly. Every number is
@@ -30,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.peers import Numbers
+from mpcbuilder import noise
 
 F32 = jnp.float32
 _HUGE = 3.0e38  # same stand-in for non-finite costs as the library
@@ -174,13 +177,13 @@ def step(
     num_samples: int,
 ) -> tuple[jax.Array, tuple[jax.Array, jax.Array, jax.Array]]:
     """One MPPI step, the library's algorithm; returns ``u0`` and ``(nominal, u_prev, key)``."""
-    key, sub = jax.random.split(key)
+    key, sub = noise.split(key)
     nominal = jnp.concatenate([nominal[1:], nominal[-1:]], axis=0)
     horizon, n_u = nominal.shape
     # The library's layout: (N, n_u, K), samples last, drawn with the same key.
-    eps = jax.random.normal(sub, (horizon, n_u, num_samples), F32)
+    eps = noise.normal(sub, (horizon, n_u, num_samples), F32)
     eps = eps * p["noise_std"].reshape(1, n_u, 1)
-    eps = eps.at[:, :, 0].set(0.0)
+    eps = jnp.where(jax.lax.broadcasted_iota(jnp.int32, eps.shape, 2) == 0, 0.0, eps)
     lo, hi = p["u_min"].reshape(1, n_u, 1), p["u_max"].reshape(1, n_u, 1)
     samples = jnp.clip(nominal[:, :, None] + eps, lo, hi)
     costs = _time_major_costs(p, samples[:, 0], samples[:, 1], u_prev)

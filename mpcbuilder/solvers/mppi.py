@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mpcbuilder import noise
 from mpcbuilder._pytree import (
     DTYPE,
     as_float,
@@ -84,7 +85,8 @@ class MPPIState(NamedTuple):
     Attributes:
       nominal: the last optimal input sequence ``û(· | t-1)``, shape ``(N, n_u)``.
       u_prev: the input applied last, ``(n_u,)`` (for rate terms at ``k = 0``).
-      key: PRNG key, split inside the jitted step.
+      key: a ``threefry2x32`` PRNG key (``jax.random.key(seed)``), split inside the
+        jitted step by :func:`mpcbuilder.noise.split`.
       step: number of steps taken.
     """
 
@@ -133,14 +135,17 @@ def mppi_step(
     params: MPPIParams, ocp: OCP, state: MPPIState, x0: Mapping[str, Any]
 ) -> tuple[MPPIResult, MPPIState]:
     """One MPPI iteration (pure; :class:`MPPI` jit-compiles it per structure)."""
-    key, sub = jax.random.split(state.key)
+    key, sub = noise.split(state.key)
     nominal = shift(state.nominal)
     n, m = nominal.shape
     k = params.num_samples
-    # Samples are laid out (N, n_u, K), the sample axis last: see OCP.mppi_costs.
-    eps = jax.random.normal(sub, (n, m, k), DTYPE) * jnp.reshape(params.noise_std, (1, m, 1))
+    # Samples are laid out (N, n_u, K), the sample axis last: see OCP.mppi_costs. The
+    # draws come from mpcbuilder.noise (Threefry unrolled), not jax.random (rolled on CPU).
+    eps = noise.normal(sub, (n, m, k), DTYPE) * jnp.reshape(params.noise_std, (1, m, 1))
     if params.include_nominal:
-        eps = eps.at[:, :, 0].set(0.0)
+        # A mask, not .at[..., 0].set: an in-place update would make XLA fuse the whole
+        # noise computation into an update-slice kernel, which it does not vectorise.
+        eps = jnp.where(jax.lax.broadcasted_iota(jnp.int32, eps.shape, 2) == 0, 0.0, eps)
     samples = ocp.clip(nominal[:, :, None] + eps, axis=1)
     x0 = ocp.initial_state(x0)
     costs = ocp.mppi_costs(x0, samples, state.u_prev, params.penalty)
