@@ -13,7 +13,10 @@ What is measured, per case and implementation:
   a minimum time, capped by a maximum time), each step brought back to the host as
   ``u0`` only (``np.asarray(u0)`` waits for the whole computation);
 * ratios: library median ÷ peer median for every peer measured at the same point in the
-  same run (> 1: the library is slower).
+  same run (> 1: the library is slower). The library and the hand-fused JAX step are
+  timed in alternation, call by call (:func:`time_interleaved`), so their ratio — the
+  abstraction overhead — holds even on a machine whose speed drifts; the torch and NumPy
+  peers are timed alone right after (their spinning OpenMP threads would slow XLA).
 
 Cases: ``paper`` (K sweep, all peers), ``iocp``, ``scaling_n`` and ``scaling_slots``
 (with least-squares growth fits), ``feasibility``, ``shooting`` (if the optax solver
@@ -58,6 +61,9 @@ from mpcbuilder.solvers.mppi import MPPIParams
 
 LIBRARY = "mpcbuilder"
 PEERS = ("jax_fused", "numpy", "pytorch_mppi", "torch_compile")
+#: Timed in alternation at each point (see :func:`time_interleaved`): the ratio that
+#: measures the abstraction's cost.
+INTERLEAVED = (LIBRARY, "jax_fused")
 CASES = (
     "paper",
     "iocp",
@@ -138,25 +144,15 @@ FULL = Settings(
 
 
 # ----- measuring ----------------------------------------------------------------------
-def time_calls(fn: Callable[[], Any], s: Settings) -> dict[str, Any]:
-    """Latency statistics of ``fn()`` (which must block until its result is on the host)."""
+def _warm(fn: Callable[[], Any], s: Settings) -> None:
     t0 = time.perf_counter()
     fn()
-    first = time.perf_counter() - t0
     # A slow peer (seconds per step on a loaded box) gets one warm-up call, not five.
-    for _ in range(s.warmup - 1 if first < 0.2 else 0):
+    for _ in range(s.warmup - 1 if time.perf_counter() - t0 < 0.2 else 0):
         fn()
-    times: list[float] = []
-    start = time.perf_counter()
-    while True:
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-        elapsed = time.perf_counter() - start
-        if len(times) >= s.max_reps or (elapsed >= s.max_time_s and len(times) >= 3):
-            break
-        if len(times) >= s.min_reps and elapsed >= s.min_time_s:
-            break
+
+
+def _stats(times: list[float]) -> dict[str, Any]:
     ms = np.asarray(times) * 1e3
     return {
         "median_ms": float(np.median(ms)),
@@ -164,6 +160,40 @@ def time_calls(fn: Callable[[], Any], s: Settings) -> dict[str, Any]:
         "max_ms": float(ms.max()),
         "reps": len(times),
     }
+
+
+def time_calls(fn: Callable[[], Any], s: Settings) -> dict[str, Any]:
+    """Latency statistics of ``fn()`` (which must block until its result is on the host)."""
+    return time_interleaved({"fn": fn}, s)["fn"]
+
+
+def time_interleaved(fns: dict[str, Callable[[], Any]], s: Settings) -> dict[str, dict]:
+    """Latency statistics of several implementations timed in alternation.
+
+    Round robin, one call of each per round, every implementation the same number of
+    calls: a shared machine's speed drifts over seconds (other tenants, clock changes),
+    and alternating makes the drift hit all of them alike, so their ratios stay honest
+    even when the absolute numbers move. The time budget scales with the number of
+    implementations.
+    """
+    for fn in fns.values():
+        _warm(fn, s)
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    m = len(fns)
+    start = time.perf_counter()
+    reps = 0
+    while True:
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+        reps += 1
+        elapsed = time.perf_counter() - start
+        if reps >= s.max_reps or (elapsed >= s.max_time_s * m and reps >= 3):
+            break
+        if reps >= s.min_reps and elapsed >= s.min_time_s * m:
+            break
+    return {name: _stats(t) for name, t in times.items()}
 
 
 def aot_compile(jitted: Any, *args: Any, **kwargs: Any) -> tuple[Any, dict[str, float]]:
@@ -283,50 +313,87 @@ def _fmt_point(point: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in point.items())
 
 
-def measure(ctx: Context, impl: str, k: int, n: int = HORIZON, slots: int = 6) -> dict:
-    """Compile and time one implementation on the paper OCP at (K, N, slots), memoised."""
-    key = (impl, k, n, slots)
-    if key in ctx.memo:
-        return ctx.memo[key]
+def _runner(impl: str, problem: Any, k: int) -> Any:
+    if impl == LIBRARY:
+        return LibraryRunner(problem.ocp, problem.x0, k)
+    if impl == "jax_fused":
+        return jax_fused.Runner(numbers(problem), k)
+    if impl == "numpy":
+        return numpy_mppi.Runner(numbers(problem), k)
+    if impl == "pytorch_mppi":
+        return torch_mppi.PytorchMPPIRunner(numbers(problem), k)
+    if impl == "torch_compile":
+        return torch_mppi.TorchCompiledRunner(numbers(problem), k)
+    raise ValueError(impl)
+
+
+def measure_point(
+    ctx: Context, impls: tuple[str, ...], k: int, n: int = HORIZON, slots: int = 6
+) -> dict[str, dict]:
+    """Compile and time implementations on the paper OCP at (K, N, slots), memoised.
+
+    The ones not measured yet are compiled first, then timed together
+    (:func:`time_interleaved`), so the ratios between them come from the same seconds.
+    """
     point = {"K": k, "N": n, "slots": slots}
-    ctx.progress(f"{impl} {_fmt_point(point)}")
+    todo = [impl for impl in impls if (impl, k, n, slots) not in ctx.memo]
+    runners: dict[str, Any] = {}
     problem = paper_problem(horizon=n, n_slots=slots)
-    try:
-        if impl == LIBRARY:
-            runner: Any = LibraryRunner(problem.ocp, problem.x0, k)
-        elif impl == "jax_fused":
-            runner = jax_fused.Runner(numbers(problem), k)
-        elif impl == "numpy":
-            runner = numpy_mppi.Runner(numbers(problem), k)
-        elif impl == "pytorch_mppi":
-            runner = torch_mppi.PytorchMPPIRunner(numbers(problem), k)
-        elif impl == "torch_compile":
-            runner = torch_mppi.TorchCompiledRunner(numbers(problem), k)
-        else:
-            raise ValueError(impl)
-        row = _row("", point, impl, runner.compile_info, time_calls(runner.step, ctx.s))
-        if impl == LIBRARY:
-            row["_runner"] = runner  # the breakdown case reuses it; dropped from the JSON
-    except Exception as e:  # noqa: BLE001 - a failing implementation is a result too
-        row = _row("", point, impl, None, None, error=f"{type(e).__name__}: {e}")
-        ctx.progress(f"  {impl} failed: {row['error']}")
-    ctx.memo[key] = row
-    return row
+    for impl in todo:
+        ctx.progress(f"{impl} {_fmt_point(point)}")
+        try:
+            runner = _runner(impl, problem, k)
+            runner.step()  # a step that fails is reported, not timed with the others
+            runners[impl] = runner
+        except Exception as e:  # noqa: BLE001 - a failing implementation is a result too
+            row = _row("", point, impl, None, None, error=f"{type(e).__name__}: {e}")
+            ctx.progress(f"  {impl} failed: {row['error']}")
+            ctx.memo[(impl, k, n, slots)] = row
+    # The JAX implementations alternate; torch and NumPy run alone, because their
+    # OpenMP/BLAS threads keep spinning after each call and would slow XLA's next one.
+    groups = [[i for i in runners if i in INTERLEAVED]]
+    groups += [[i] for i in runners if i not in INTERLEAVED]
+    lat: dict[str, Any] = {}
+    for group in filter(None, groups):
+        ctx.progress(f"timing {', '.join(group)} {_fmt_point(point)}")
+        try:
+            lat.update(time_interleaved({i: runners[i].step for i in group}, ctx.s))
+        except Exception as e:  # noqa: BLE001
+            for i in group:
+                lat[i] = f"{type(e).__name__}: {e}"
+    if runners:
+        for impl, runner in runners.items():
+            if isinstance(lat[impl], str):
+                row = _row("", point, impl, None, None, error=lat[impl])
+                ctx.progress(f"  {impl} failed: {row['error']}")
+            else:
+                row = _row("", point, impl, runner.compile_info, lat[impl])
+            if impl == LIBRARY:
+                row["_runner"] = runner  # the breakdown case reuses it; dropped from the JSON
+            ctx.memo[(impl, k, n, slots)] = row
+    return {impl: ctx.memo[(impl, k, n, slots)] for impl in impls}
+
+
+def measure(ctx: Context, impl: str, k: int, n: int = HORIZON, slots: int = 6) -> dict:
+    """One implementation at one point (see :func:`measure_point`)."""
+    return measure_point(ctx, (impl,), k, n, slots)[impl]
 
 
 def add_point(
     ctx: Context, peers: tuple[str, ...], k: int, n: int = HORIZON, slots: int = 6
 ) -> dict:
     """The library and the given peers at one point, with ratios; appends the rows."""
-    lib = measure(ctx, LIBRARY, k, n, slots)
+    chosen = tuple(
+        peer
+        for peer in peers
+        if ctx.use(peer) and (peer != "torch_compile" or k in ctx.s.torch_compile_ks)
+    )
+    rows = measure_point(ctx, (LIBRARY, *chosen), k, n, slots)
+    lib = rows[LIBRARY]
     ratios = {}
     peer_rows = []
-    for peer in peers:
-        if not ctx.use(peer):
-            continue
-        if peer == "torch_compile" and k not in ctx.s.torch_compile_ks:
-            continue
-        row = measure(ctx, peer, k, n, slots)
+    for peer in chosen:
+        row = rows[peer]
         peer_rows.append(row)
         if "median_ms" in row and "median_ms" in lib:
             ratios[peer] = lib["median_ms"] / row["median_ms"]
@@ -1013,6 +1080,13 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="XLA_FLAGS for this run, applied before JAX starts (python -m benchmarks only); "
         "write --xla-flags=--xla_cpu_...",
+    )
+    ap.add_argument(
+        "--cpus",
+        default="all",
+        metavar="LIST",
+        help="pin the run to these cores before JAX starts, e.g. 0 (python -m benchmarks "
+        "only; XLA:CPU then uses one thread per pinned core, see mpcbuilder.runtime)",
     )
     ap.add_argument("--child-first-step", type=int, default=None, help=argparse.SUPPRESS)
     return ap

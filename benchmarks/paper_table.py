@@ -175,6 +175,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="compile only the steady-state MPC structure up front (default with --quick)",
     )
+    run.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="do not pin each worker to one core (XLA then threads each worker's kernels)",
+    )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
         "--report-only", action="store_true", help="only rebuild the report from the JSONL"
@@ -272,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             code=code_fingerprint(),
             # A few 200-step episodes do not meet most structures: compile those lazily.
             warmup="minimal" if args.quick or args.minimal_warmup else "full",
+            pin_cores=not args.no_pin,
         )
         n_unique = len({s.key for s in specs})
         print(

@@ -29,12 +29,10 @@ import numpy as np
 
 
 def make_planner(args):
-    if args.planner == "offline":
-        from planner.hurried import HurriedDriverPlanner
-
-        return HurriedDriverPlanner(safety_instruction=not args.no_safety_instruction)
     from planner import make_planner as factory
 
+    if args.planner == "offline":
+        return factory("offline", safety_instruction=not args.no_safety_instruction)
     if args.planner == "openai":
         return factory(
             "openai",
@@ -92,11 +90,28 @@ def parse_args(argv=None):
         metavar="DIR",
         help="persistent JAX compilation cache: a second run starts warm",
     )
+    p.add_argument(
+        "--cpus",
+        default="all",
+        metavar="LIST",
+        help="cores for this process: 'all' (default), 'first' (the first available core), "
+        "or a list such as '0' or '0-3'. On one core XLA:CPU runs single-threaded: on "
+        "small machines the control step gets faster and compiling slower (measured in "
+        "mpcbuilder.runtime's docstring)",
+    )
     return p.parse_args(argv)
+
+
+def pin(spec: str) -> tuple[int, ...]:
+    """Apply ``--cpus`` before anything starts JAX."""
+    from mpcbuilder.runtime import available_cpus, use_cpus
+
+    return use_cpus(available_cpus()[0] if spec == "first" else spec)
 
 
 def main(argv=None) -> list[dict]:
     args = parse_args(argv)
+    cores = pin(args.cpus)
     from tqdm import tqdm
 
     from mpcbuilder.envs import HighwayAdapter, HighwayConfig
@@ -111,7 +126,7 @@ def main(argv=None) -> list[dict]:
         enable_persistent_cache(args.compile_cache)
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
-    print(f"writing to {out.resolve()}")
+    print(f"writing to {out.resolve()} (running on CPU cores {list(cores)})")
     render = not args.no_render
     vision = args.planner != "offline" and not args.text_only
     adapter = HighwayAdapter(HighwayConfig(render=render or vision))

@@ -14,6 +14,7 @@ from mpcbuilder.jit_cache import StructureCache, enable_persistent_cache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
 from mpcbuilder.primitive import Empty, Primitive, Stage
 from mpcbuilder.report import Feedback, SwitchStatus, Violation
+from mpcbuilder.runtime import use_cpus
 from mpcbuilder.scene import Observation
 from mpcbuilder.solvers.mppi import MPPI, MPPIParams, MPPIResult, MPPIState
 from mpcbuilder.solvers.shooting import Shooting, ShootingParams, ShootingResult, ShootingState
@@ -51,4 +52,5 @@ __all__ = [
     "pytree_dataclass",
     "shift",
     "static",
+    "use_cpus",
 ]

@@ -165,6 +165,8 @@ def test_demo_runs_end_to_end(tmp_path):
             "--samples",
             "512",
             "--no-warmup",
+            "--cpus",
+            "all",  # JAX already runs in this process: pinning now would be refused
         ]
     )
     summary = json.loads((tmp_path / "episode_0.json").read_text())

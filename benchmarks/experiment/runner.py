@@ -19,11 +19,16 @@ worker happened to run before. An XLA persistent compilation cache (``jax_cache_
 :func:`mpcbuilder.enable_persistent_cache`) lets a worker load what another worker, or an
 earlier run, already compiled.
 
-Threads. Every worker runs XLA single-threaded (``--xla_cpu_multi_thread_eigen=false
-intra_op_parallelism_threads=1``) unless ``XLA_FLAGS`` is already set: one worker per core
-is the parallelism, a multi-threaded XLA in each would only oversubscribe the cores, and a
-fixed thread count keeps the floating-point reduction order — hence the numbers — the same
-in a pool worker and in a Ray worker (Ray, for one, sets its workers' thread counts itself).
+Threads. Every worker is pinned to one core (:func:`mpcbuilder.use_cpus`) before its
+first JAX computation, unless ``RunSettings.pin_cores`` is off. XLA:CPU sizes its thread
+pool from the affinity, so a pinned worker runs its kernels on one thread: one worker per
+core is the parallelism, a multi-threaded XLA in each would only oversubscribe the cores
+(on the 2-core machine class a control step is also faster single-threaded, see
+:mod:`mpcbuilder.runtime`), and a fixed thread count keeps the floating-point order —
+hence the numbers — the same in a pool worker and in a Ray worker. Pool workers take
+distinct cores in turn; a Ray worker takes core ``pid mod cores`` of its host (Ray does not
+say which worker slot it is, so two may share a core: slower, never different). BLAS and
+OpenMP thread counts are set to 1 as well (``OMP_NUM_THREADS`` and friends).
 
 Resume. The parent process is the only writer of the JSONL: it appends one line per
 finished episode and flushes it. A run first reads the file and skips every episode whose
@@ -110,11 +115,13 @@ class RunSettings:
         (:meth:`mpcbuilder.MPCBuilder.warmup`, a few seconds per structure, about twelve);
         ``"minimal"``: only the steady-state one, the rest compile when an episode meets
         them (cheaper for a few short episodes). Outcomes are the same either way.
+      pin_cores: pin each worker process to one core (see the module docstring).
     """
 
     jax_cache_dir: str | None = None
     code: str = ""
     warmup: str = "full"
+    pin_cores: bool = True
 
     def __post_init__(self) -> None:
         if self.warmup not in ("full", "minimal"):
@@ -145,9 +152,7 @@ class ExperimentResult:
 def worker_env() -> dict[str, str]:
     """Environment variables of every worker (both backends): see the module docstring."""
     env = {
-        "XLA_FLAGS": os.environ.get(
-            "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-        ),
+        "XLA_FLAGS": os.environ.get("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false"),
         # N processes on one accelerator would fight over its memory; the MPPI step is
         # latency-bound and small, so the experiment runs on CPU unless told otherwise.
         "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu"),
@@ -186,7 +191,16 @@ def _free_road() -> Any:
 class _Worker:
     """Per-process state: adapters and builders, built and warmed up once."""
 
-    def __init__(self, settings: RunSettings, backend: str) -> None:
+    def __init__(self, settings: RunSettings, backend: str, core: int | None = None) -> None:
+        self.cores = None
+        if settings.pin_cores:
+            from mpcbuilder import use_cpus
+            from mpcbuilder.runtime import available_cpus
+
+            if core is None:
+                cores = available_cpus()
+                core = cores[os.getpid() % len(cores)]
+            self.cores = list(use_cpus(core))
         if settings.jax_cache_dir:
             from mpcbuilder import enable_persistent_cache
 
@@ -195,7 +209,7 @@ class _Worker:
         self.backend = backend
         self.adapters: dict[Any, Any] = {}
         self.builders: dict[Any, Any] = {}
-        self.ident = {"pid": os.getpid(), "host": socket.gethostname()}
+        self.ident = {"pid": os.getpid(), "host": socket.gethostname(), "cores": self.cores}
 
     def resources(self, spec: EpisodeSpec) -> tuple[Any, Any, float]:
         t0 = time.perf_counter()
@@ -279,11 +293,19 @@ class _Worker:
 _WORKER: _Worker | None = None
 
 
-def _init_worker(env: dict[str, str], settings: RunSettings, backend: str) -> None:
-    """Pool initializer: set the environment *before* JAX is imported, then set up."""
+def _init_worker(env: dict[str, str], settings: RunSettings, backend: str, cores: Any) -> None:
+    """Pool initializer: set the environment *before* JAX is imported, take a core, set up.
+
+    ``cores`` is ``(the parent's cores, a shared counter)``: worker ``i`` takes core
+    ``i mod len(cores)``.
+    """
     global _WORKER
     os.environ.update(env)
-    _WORKER = _Worker(settings, backend)
+    available, counter = cores
+    with counter.get_lock():
+        index = counter.value
+        counter.value += 1
+    _WORKER = _Worker(settings, backend, available[index % len(available)])
 
 
 def run_spec(spec: EpisodeSpec, settings: RunSettings, backend: str = "pool") -> dict[str, Any]:
@@ -455,11 +477,15 @@ def _run_pool(
     on_error: Callable[[EpisodeSpec, str], None],
 ) -> None:
     ctx = multiprocessing.get_context("spawn")
+    # One core per worker, in turn (a worker the pool replaces takes the next one).
+    from mpcbuilder.runtime import available_cpus
+
+    cores = (available_cpus(), ctx.Value("i", 0))
     pool = cf.ProcessPoolExecutor(
         max_workers=workers,
         mp_context=ctx,
         initializer=_init_worker,
-        initargs=(worker_env(), settings, "pool"),
+        initargs=(worker_env(), settings, "pool", cores),
     )
     try:
         futures = {pool.submit(run_spec, spec, settings, "pool"): spec for spec in todo}

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mpcbuilder import noise
 from mpcbuilder._pytree import (
@@ -117,7 +118,7 @@ class MPPIResult(NamedTuple):
     ess: Array
 
 
-_LAMBDA_GRID = 2.0 ** jnp.arange(12, dtype=DTYPE)
+_LAMBDA_GRID = 2.0 ** np.arange(12, dtype=np.float32)  # NumPy: importing must not start JAX
 
 
 def _weights(excess: Array, temperature: Array, min_ess: Array) -> Array:
