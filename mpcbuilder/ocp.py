@@ -21,6 +21,7 @@ from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from mpcbuilder._pytree import (
     DTYPE,
@@ -238,14 +239,24 @@ class OCP:
         check_shape("rollout", "us", us, (self.horizon, self.n_u))
         u_prev = jnp.zeros_like(us[0]) if u_prev is None else jnp.asarray(u_prev, DTYPE)
 
-        def body(carry, inputs):
-            x, up = carry
-            u, t = inputs
-            x_next, out = self._stage(x, up, u, t, per_stage)
-            return (x_next, u), out
+        # The carry and each stage's outputs travel as one flat vector: XLA:CPU then moves
+        # one buffer per step instead of one per state and output (a copy and an update
+        # kernel each, which dominate a single unbatched rollout).
+        flat_x0, unravel_x = ravel_pytree(x0)
+        out_struct = jax.eval_shape(
+            lambda: self._stage(x0, u_prev, us[0], jnp.zeros((), DTYPE), per_stage)[1]
+        )
+        unravel_out = ravel_pytree(jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), out_struct))[1]
 
-        (x_n, u_last), outs = jax.lax.scan(body, (x0, u_prev), (us, self._times()))
-        terminal = self._terminal(x_n, u_last, per_stage)
+        def body(carry, inputs):
+            flat_x, up = carry
+            u, t = inputs
+            x_next, out = self._stage(unravel_x(flat_x), up, u, t, per_stage)
+            return (ravel_pytree(x_next)[0], u), ravel_pytree(out)[0]
+
+        (flat_n, u_last), flat_outs = jax.lax.scan(body, (flat_x0, u_prev), (us, self._times()))
+        terminal = self._terminal(unravel_x(flat_n), u_last, per_stage)
+        outs = jax.vmap(unravel_out)(flat_outs)
         return jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), outs, terminal)
 
     def _times(self) -> Array:
