@@ -246,7 +246,8 @@ class OCP:
         out_struct = jax.eval_shape(
             lambda: self._stage(x0, u_prev, us[0], jnp.zeros((), DTYPE), per_stage)[1]
         )
-        unravel_out = ravel_pytree(jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), out_struct))[1]
+        zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), out_struct)
+        _, unravel_out = ravel_pytree(zeros)
 
         def body(carry, inputs):
             flat_x, up = carry

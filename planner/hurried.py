@@ -55,9 +55,9 @@ is a draw that turns unsafe with probability p.
 Re-calibrated in the MPC loop (LVLM-MPCBuilder, experiment seeds from 100, 1000 steps,
 ``python benchmarks/paper_table.py --no-safety-instruction``; a first run, 30 episodes with
 the instruction and 14 without): at recklessness 0.06, 2 of 89 lane-change decisions
-(2.2 %) were unsafe at decision; at 1.0 without the instruction, 20 of 53 (38 %), so about p = 0.38 of the moments this planner wants a lane
-change have a too-small gap here. The unsafe fraction is ``r p / (1 - p + r p)``, which is
-7 % at r = 0.12.
+(2.2 %) were unsafe at decision; at 1.0 without the instruction, 20 of 53 (38 %), so
+about p = 0.38 of the moments this planner wants a lane change have a too-small gap here.
+The unsafe fraction is ``r p / (1 - p + r p)``, which is 7 % at r = 0.12.
 
 - With the safety instruction: 0.12 (the paper's GPT-4o: 9/133 = 6.8 %).
 - Without: 1.0, i.e. a too-small gap never stops it (the paper: (52 + 10) / 158 = 39 %).
