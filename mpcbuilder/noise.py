@@ -12,8 +12,9 @@ what JAX's default PRNG is.
 The streams are *not* bit-identical to ``jax.random``'s (the counter layout and the
 uniform-to-normal map are this module's own); they are deterministic functions of the
 key, and keys are ordinary typed JAX keys (``jax.random.key(seed)``) of the default
-``threefry2x32`` implementation. Another key implementation raises a ``TypeError``
-rather than silently drawing from a different generator.
+``threefry2x32`` implementation, or legacy raw ``jax.random.PRNGKey(seed)`` words. Another
+key implementation raises a ``TypeError`` rather than silently drawing from a different
+generator.
 
 Example:
   >>> import jax
@@ -64,7 +65,18 @@ def threefry2x32(key: Array, x0: Array, x1: Array) -> tuple[Array, Array]:
     return x0, x1
 
 
+def _is_typed(key: Array) -> bool:
+    return jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+
+
 def _key_words(key: Array) -> Array:
+    if not _is_typed(key):  # a legacy raw key, jax.random.PRNGKey(seed): two uint32 words
+        if key.shape != (2,) or key.dtype != jnp.uint32:
+            raise TypeError(
+                f"expected a PRNG key (jax.random.key(seed)), got an array of shape "
+                f"{key.shape} and dtype {key.dtype}"
+            )
+        return key
     impl = str(jax.random.key_impl(key))
     if "threefry" not in impl:
         raise TypeError(
@@ -75,15 +87,16 @@ def _key_words(key: Array) -> Array:
 
 
 def split(key: Array) -> tuple[Array, Array]:
-    """Two new keys from ``key``: ``(next key, key for this step's draws)``."""
+    """Two new keys from ``key``: ``(next key, key for this step's draws)``, of its kind
+    (typed keys give typed keys, legacy raw ``uint32`` keys give raw keys)."""
     words = _key_words(key)
     zero = jnp.zeros((2,), jnp.uint32)
     y0, y1 = threefry2x32(words, zero, jnp.arange(2, dtype=jnp.uint32))
+    a, b = jnp.stack([y0[0], y1[0]]), jnp.stack([y0[1], y1[1]])
+    if not _is_typed(key):
+        return a, b
     impl = jax.random.key_impl(key)
-    return (
-        jax.random.wrap_key_data(jnp.stack([y0[0], y1[0]]), impl=impl),
-        jax.random.wrap_key_data(jnp.stack([y0[1], y1[1]]), impl=impl),
-    )
+    return jax.random.wrap_key_data(a, impl=impl), jax.random.wrap_key_data(b, impl=impl)
 
 
 def uniform_bits(key: Array, size: int) -> Array:

@@ -72,3 +72,12 @@ def test_odd_sizes_and_shapes():
 def test_other_key_implementations_are_refused():
     with pytest.raises(TypeError, match="threefry2x32"):
         noise.normal(jax.random.key(0, impl="rbg"), (4,))
+
+
+def test_legacy_raw_keys_work_like_typed_ones():
+    typed, raw = jax.random.key(5), jax.random.PRNGKey(5)
+    (ta, tb), (ra, rb) = noise.split(typed), noise.split(raw)
+    np.testing.assert_array_equal(jax.random.key_data(ta), ra)
+    np.testing.assert_array_equal(noise.normal(tb, (8,)), noise.normal(rb, (8,)))
+    with pytest.raises(TypeError, match="PRNG key"):
+        noise.normal(jnp.zeros((3,), jnp.uint32), (4,))
