@@ -56,6 +56,7 @@ from benchmarks.problem import (
     varied_problem,
 )
 from mpcbuilder import MPPI, Penalty, check_feasibility
+from mpcbuilder import noise as mpcbuilder_noise
 from mpcbuilder._pytree import as_float
 from mpcbuilder.solvers.mppi import MPPIParams
 
@@ -804,7 +805,9 @@ def case_breakdown(ctx: Context) -> None:
     penalty = Penalty()
 
     def noise(key):
-        return jax.random.normal(key, (HORIZON, 2, k), jnp.float32) * std[None, :, None]
+        # What the step draws (mpcbuilder.noise); jax.random.normal's rolled Threefry loop
+        # is 2-3x slower on XLA:CPU, which is why the library does not use it.
+        return mpcbuilder_noise.normal(key, (HORIZON, 2, k), jnp.float32) * std[None, :, None]
 
     def lib_costs(ocp, x0, samples, u_prev):
         # The library's batched evaluation, in its (N, n_u, K) layout.
