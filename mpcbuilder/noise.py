@@ -3,9 +3,11 @@
 Why not ``jax.random.normal``: on the CPU backend JAX lowers its Threefry hash with the
 20 rounds *rolled* into a ``while`` loop (to keep compile times down), and XLA then runs
 every round group as separate small kernels. For MPPI's ``N · n_u · K`` draws that loop
-was about half of a whole control step at K = 16384 (``python -m benchmarks --cases
-breakdown`` shows it). The same hash written out round by round fuses into a few
-elementwise kernels and runs 2-3× faster; the statistics are those of Threefry-2x32-20
+took 4.1 ms of a ~16 ms control step at K = 16384 on the 2-core CI machine class. The same
+hash written out round by round fuses into a few elementwise kernels and took 1.9 ms
+(0.46 → 0.26 ms at K = 1024, 1.5 → 0.5 ms at K = 4096; ``jax.jit`` of
+``jax.random.normal`` against :func:`normal` on ``(20, 2, K)``, after a split each). The
+statistics are those of Threefry-2x32-20
 (Salmon et al., "Parallel random numbers: as easy as 1, 2, 3", SC 2011), which is also
 what JAX's default PRNG is.
 
