@@ -193,7 +193,9 @@ class _Worker:
 
     def __init__(self, settings: RunSettings, backend: str, core: int | None = None) -> None:
         self.cores = None
-        if settings.pin_cores:
+        # Only worker processes are pinned (a pool worker gets its core, a Ray worker picks
+        # one); run_spec called in a user's own process leaves that process alone.
+        if settings.pin_cores and (core is not None or backend == "ray"):
             from mpcbuilder import use_cpus
             from mpcbuilder.runtime import available_cpus
 
