@@ -92,9 +92,9 @@ def parse_args(argv=None):
     )
     p.add_argument(
         "--cpus",
-        default="all",
+        default="first",
         metavar="LIST",
-        help="cores for this process: 'all' (default), 'first' (the first available core), "
+        help="cores for this process: 'first' (default: the first available core), 'all', "
         "or a list such as '0' or '0-3'. On one core XLA:CPU runs single-threaded: on "
         "small machines the control step gets faster and compiling slower (measured in "
         "mpcbuilder.runtime's docstring)",
@@ -104,9 +104,16 @@ def parse_args(argv=None):
 
 def pin(spec: str) -> tuple[int, ...]:
     """Apply ``--cpus`` before anything starts JAX."""
+    import os
+
     from mpcbuilder.runtime import available_cpus, use_cpus
 
-    return use_cpus(available_cpus()[0] if spec == "first" else spec)
+    if spec == "first":
+        if not hasattr(os, "sched_setaffinity"):
+            print("note: this platform cannot pin a process to a core; using all cores")
+            return available_cpus()
+        spec = str(available_cpus()[0])
+    return use_cpus(spec)
 
 
 def main(argv=None) -> list[dict]:

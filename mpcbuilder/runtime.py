@@ -3,12 +3,13 @@
 Why this exists: XLA:CPU sizes its thread pool from the process's CPU affinity when the
 backend starts, and splits elementwise kernels across that pool. An MPPI step is hundreds
 of small kernels, so on a small machine the cross-core hand-offs can cost more than they
-save. Measured on the 2-core CI machine class (``python examples/highway_demo.py --steps
-400 --no-render --cpus all``, then ``--cpus first``): the MPC Builder control step
-(K = 1024) took p50 4.5 ms on both cores and 3.6 ms pinned to one, while compiling the
-demo's 8 structures took 30 s and 40 s (XLA compiles in parallel too). The solver alone
-shows the same in ``python -m benchmarks --cpus 0`` next to a plain run. Pinning is also
-what keeps parallel episode workers from fighting over cores.
+save. Measured on the 2-core CI machine class with one 1000-step demo episode
+(``python examples/highway_demo.py --no-render --cpus first``, then ``--cpus all``): the
+MPC Builder control step (K = 1024) took p50 1.87 ms pinned to one core and 2.54 ms on
+both, while compiling the demo's 8 structures took 27.6 s and 19.2 s (XLA compiles in
+parallel too). The solver alone shows the same in ``python -m benchmarks --cpus 0`` next
+to a plain run. Pinning is also what keeps parallel episode workers from fighting over
+cores.
 
 Setting the affinity is the placement control JAX documents (there is no thread-count
 option); it must happen before the first JAX computation of the process, which
