@@ -71,6 +71,7 @@ CASES = (
     "scaling_n",
     "scaling_slots",
     "feasibility",
+    "builder",
     "shooting",
     "recompile",
     "pcache",
@@ -561,6 +562,48 @@ def case_feasibility(ctx: Context) -> None:
     )
 
 
+def case_builder(ctx: Context) -> None:
+    """A full MPC Builder control step (assign, compose, check, solve, report) at K = 1024.
+
+    The paper's scene as an :class:`~mpcbuilder.Observation` (ego in lane 0, the six cars),
+    driven with IDLE (lane keep: the steady state) and with LANE_RIGHT held (a request to
+    change into lane 1's gap: the switcher's checks and iOCP steps, then whatever it
+    decided), with the builder and highway settings of the demo and the experiment
+    (:func:`mpcbuilder.envs.highway_setup.highway_builder`). The observation does not move,
+    so every step solves the same scene from the last warm start. The first step of each
+    command compiles and is left out; ``compile_s`` is its wall time.
+    """
+    from mpcbuilder import Command, Observation
+    from mpcbuilder.envs.highway_setup import highway_builder
+
+    p = paper_problem()
+    scene = p.scene
+    obs = Observation(
+        0.0,
+        ego=np.array([p.x0[k] for k in ("x", "y", "theta", "v")], np.float64),
+        vehicles=np.stack([scene.x, scene.y, scene.vx, scene.vy], axis=1),
+        lane_centers=(0.0, 4.0, 8.0),
+    )
+    k = 1024
+    for command in (Command.IDLE, Command.LANE_RIGHT):
+        ctx.progress(f"MPC Builder step, {command.name}")
+        builder = highway_builder(num_samples=k)
+        builder.reset(obs)
+        t0 = time.perf_counter()
+        builder.step(obs, command)  # compiles this command's structures
+        compile_s = time.perf_counter() - t0
+
+        def run(builder=builder, command=command) -> Any:
+            return builder.step(obs, command)[0]
+
+        lat = time_calls(run, ctx.s)
+        info = {"trace_s": None, "lower_s": None, "compile_s": compile_s}
+        ctx.rows.append(
+            _row(ctx.case, {"K": k, "command": command.name}, LIBRARY, info, lat,
+                 compilations=builder.compilations)
+        )  # fmt: skip
+
+
 def _find_shooting() -> tuple[Any, str]:
     if importlib.util.find_spec("mpcbuilder.solvers.shooting") is None:
         return None, "mpcbuilder.solvers.shooting does not exist (yet)"
@@ -868,6 +911,7 @@ CASE_FUNCS: dict[str, Callable[[Context], None]] = {
     "scaling_n": case_scaling_n,
     "scaling_slots": case_scaling_slots,
     "feasibility": case_feasibility,
+    "builder": case_builder,
     "shooting": case_shooting,
     "recompile": case_recompile,
     "pcache": case_pcache,
