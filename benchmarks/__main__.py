@@ -10,30 +10,25 @@ import os
 import sys
 
 
-def _apply_xla_flags(argv: list[str]) -> None:
+def _option(argv: list[str], name: str) -> str | None:
+    """The value of ``--name VALUE`` or ``--name=VALUE`` (the last one wins, as in argparse)."""
+    value = None
     for i, arg in enumerate(argv):
-        if arg == "--xla-flags" and i + 1 < len(argv):
-            os.environ["XLA_FLAGS"] = argv[i + 1]
-        elif arg.startswith("--xla-flags="):
-            os.environ["XLA_FLAGS"] = arg.split("=", 1)[1]
-
-
-def _apply_cpus(argv: list[str]) -> None:
-    for i, arg in enumerate(argv):
-        spec = None
-        if arg == "--cpus" and i + 1 < len(argv):
-            spec = argv[i + 1]
-        elif arg.startswith("--cpus="):
-            spec = arg.split("=", 1)[1]
-        if spec is not None:
-            from mpcbuilder.runtime import use_cpus
-
-            use_cpus(spec)
+        if arg == name and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith(name + "="):
+            value = arg.split("=", 1)[1]
+    return value
 
 
 if __name__ == "__main__":
-    _apply_xla_flags(sys.argv[1:])
-    _apply_cpus(sys.argv[1:])
+    flags, cpus = _option(sys.argv[1:], "--xla-flags"), _option(sys.argv[1:], "--cpus")
+    if flags is not None:
+        os.environ["XLA_FLAGS"] = flags
+    if cpus is not None:
+        from mpcbuilder.runtime import use_cpus
+
+        use_cpus(cpus)
     from benchmarks.jit_suite import main
 
     sys.exit(main())

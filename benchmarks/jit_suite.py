@@ -363,16 +363,15 @@ def measure_point(
         except Exception as e:  # noqa: BLE001
             for i in group:
                 lat[i] = f"{type(e).__name__}: {e}"
-    if runners:
-        for impl, runner in runners.items():
-            if isinstance(lat[impl], str):
-                row = _row("", point, impl, None, None, error=lat[impl])
-                ctx.progress(f"  {impl} failed: {row['error']}")
-            else:
-                row = _row("", point, impl, runner.compile_info, lat[impl])
-            if impl == LIBRARY:
-                row["_runner"] = runner  # the breakdown case reuses it; dropped from the JSON
-            ctx.memo[(impl, k, n, slots)] = row
+    for impl, runner in runners.items():
+        if isinstance(lat[impl], str):
+            row = _row("", point, impl, None, None, error=lat[impl])
+            ctx.progress(f"  {impl} failed: {row['error']}")
+        else:
+            row = _row("", point, impl, runner.compile_info, lat[impl])
+        if impl == LIBRARY:
+            row["_runner"] = runner  # the breakdown case reuses it; dropped from the JSON
+        ctx.memo[(impl, k, n, slots)] = row
     return {impl: ctx.memo[(impl, k, n, slots)] for impl in impls}
 
 

@@ -243,11 +243,6 @@ class OCP:
         # one buffer per step instead of one per state and output (a copy and an update
         # kernel each, which dominate a single unbatched rollout).
         flat_x0, unravel_x = ravel_pytree(x0)
-        out_struct = jax.eval_shape(
-            lambda: self._stage(x0, u_prev, us[0], jnp.zeros((), DTYPE), per_stage)[1]
-        )
-        zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), out_struct)
-        _, unravel_out = ravel_pytree(zeros)
 
         def body(carry, inputs):
             flat_x, up = carry
@@ -257,6 +252,7 @@ class OCP:
 
         (flat_n, u_last), flat_outs = jax.lax.scan(body, (flat_x0, u_prev), (us, self._times()))
         terminal = self._terminal(unravel_x(flat_n), u_last, per_stage)
+        _, unravel_out = ravel_pytree(terminal)  # a stage's outputs: the terminal's structure
         outs = jax.vmap(unravel_out)(flat_outs)
         return jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), outs, terminal)
 
