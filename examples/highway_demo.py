@@ -108,11 +108,9 @@ def pin(spec: str) -> tuple[int, ...]:
 
     from mpcbuilder.runtime import available_cpus, use_cpus
 
-    if spec == "first":
-        if not hasattr(os, "sched_setaffinity"):
-            print("note: this platform cannot pin a process to a core; using all cores")
-            return available_cpus()
-        spec = str(available_cpus()[0])
+    if spec == "first" and not hasattr(os, "sched_setaffinity"):
+        print("note: this platform cannot pin a process to a core; using all cores")
+        return available_cpus()
     return use_cpus(spec)
 
 

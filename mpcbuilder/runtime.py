@@ -36,7 +36,8 @@ def available_cpus() -> tuple[int, ...]:
 
 
 def parse_cpus(spec: str | int | Iterable[int]) -> tuple[int, ...] | None:
-    """``"all"`` → None; ``"0"``, ``"0,2"``, ``"0-3"``, ``3`` or ``[0, 1]`` → sorted cores.
+    """``"all"`` → None; ``"first"`` → the first available core; ``"0"``, ``"0,2"``,
+    ``"0-3"``, ``3`` or ``[0, 1]`` → sorted cores.
 
     Raises:
       ValueError: on an empty or malformed list.
@@ -47,13 +48,17 @@ def parse_cpus(spec: str | int | Iterable[int]) -> tuple[int, ...] | None:
         text = spec.strip().lower()
         if text == "all":
             return None
+        if text == "first":
+            return available_cpus()[:1]
         cores: set[int] = set()
         for part in filter(None, (p.strip() for p in text.split(","))):
             lo, sep, hi = part.partition("-")
             try:
                 first, last = int(lo), int(hi) if sep else int(lo)
             except ValueError:
-                raise ValueError(f"bad CPU list {spec!r}: use 'all', '0', '0,2' or '0-3'") from None
+                raise ValueError(
+                    f"bad CPU list {spec!r}: use 'all', 'first', '0', '0,2' or '0-3'"
+                ) from None
             if first < 0 or last < first:
                 raise ValueError(f"bad CPU range {part!r} in {spec!r}")
             cores.update(range(first, last + 1))

@@ -18,6 +18,10 @@ def test_parse_cpus(spec, cores):
     assert parse_cpus(spec) == cores
 
 
+def test_first_is_the_first_available_core():
+    assert parse_cpus("first") == available_cpus()[:1]
+
+
 @pytest.mark.parametrize("spec", ["", "x", "3-1", "-1", ",", "0-"])
 def test_parse_cpus_rejects_malformed_lists(spec):
     with pytest.raises(ValueError):
