@@ -16,6 +16,8 @@ from typing import Any
 
 import jax
 
+from mpcbuilder.compiler import compiler_options
+
 log = logging.getLogger(__name__)
 
 
@@ -26,7 +28,8 @@ class StructureCache:
       fn: a pure function of pytrees.
       maxsize: how many structures to keep compiled; the least recently used is dropped.
       name: label for log messages.
-      **jit_kwargs: passed to :func:`jax.jit` (e.g. ``donate_argnums``).
+      **jit_kwargs: passed to :func:`jax.jit` (e.g. ``donate_argnums``); the default
+        ``compiler_options`` are :func:`mpcbuilder.compiler.compiler_options`.
     """
 
     def __init__(self, fn: Callable[..., Any], maxsize: int = 32, name: str = "", **jit_kwargs):
@@ -57,7 +60,8 @@ class StructureCache:
             def wrapper(*a: Any) -> Any:
                 return self._traced(*a)
 
-            fn = jax.jit(wrapper, **self._jit_kwargs)
+            kwargs = {"compiler_options": compiler_options(), **self._jit_kwargs}
+            fn = jax.jit(wrapper, **kwargs)
             self._cache[key] = fn
             if len(self._cache) > self.maxsize:
                 self._cache.popitem(last=False)

@@ -40,27 +40,6 @@ U_MIN = (-5.0, -math.pi / 4)
 U_MAX = (5.0, math.pi / 4)
 
 
-#: Up to this many entries, :func:`sum_entries` adds them one by one.
-SMALL_SUM = 32
-
-
-def sum_entries(v: Array) -> Array:
-    """``jnp.sum(v)`` of a constraint vector, written as a chain of adds when it is short.
-
-    Why: under MPPI's ``vmap`` a reduction over a few constraint entries becomes a
-    reduction over the minor axis of a ``(K, n)`` array, which XLA:CPU emits as a kernel
-    of its own (a YNNPACK reduce); element-by-element adds fuse into the surrounding
-    elementwise kernel instead. Same value up to float summation order.
-    """
-    v = jnp.ravel(v)
-    if v.shape[0] > SMALL_SUM:
-        return jnp.sum(v)
-    total = jnp.zeros((), v.dtype)
-    for i in range(v.shape[0]):
-        total = total + v[i]
-    return total
-
-
 @pytree_dataclass
 class Penalty:
     """How MPPI turns constraints into cost (paper eq. 14), plus an opt-in shaping term.
@@ -102,11 +81,11 @@ class Penalty:
         if self.count == "any":
             n = jnp.max(g_viol, initial=0.0) + jnp.max(h_viol, initial=0.0)
         else:
-            n = sum_entries(g_viol) + sum_entries(h_viol)
+            n = jnp.sum(g_viol) + jnp.sum(h_viol)
         out = self.mu * n
         if self.shaped:
             out = out + self.quadratic * (
-                sum_entries(jnp.maximum(g, 0.0) ** 2) + sum_entries(h * h)
+                jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h)
             )
         return out
 
@@ -331,7 +310,7 @@ class OCP:
         }
         stage_cost = lambda s: self.mppi_stage_cost(s, penalty)  # noqa: E731
         step = jax.vmap(
-            lambda x, up, u, t: self._stage(x, up, u, t, stage_cost),
+            lambda x, up, u, t: self._stage(x, jnp.stack(up), jnp.stack(u), t, stage_cost),
             in_axes=(axes, -1, -1, None),
             out_axes=(axes, -1),
         )
@@ -342,9 +321,14 @@ class OCP:
             x_next, c = step(x, up, u, t)
             return (x_next, u, total + c), None
 
-        u_prev = jnp.broadcast_to(u_prev[:, None], (self.n_u, k))
+        # Each input travels as its own (N, K) row stack, stacked into u only inside the
+        # vmapped stage: a (2, K) slice of the samples read twice (u[0], u[1]) makes XLA
+        # outline the read, and LLVM then leaves the whole stage kernel unvectorised.
+        rows = tuple(samples[:, i, :] for i in range(self.n_u))
+        u_prev = tuple(jnp.broadcast_to(u_prev[i], (k,)) for i in range(self.n_u))
         carry = (x0, u_prev, jnp.zeros((k,), DTYPE))
-        (x_n, u_last, total), _ = jax.lax.scan(body, carry, (samples, self._times()))
+        (x_n, u_last, total), _ = jax.lax.scan(body, carry, (rows, self._times()))
+        u_last = jnp.stack(u_last)
         terminal = jax.vmap(
             lambda x, u: self._terminal(x, u, stage_cost), in_axes=(axes, -1), out_axes=-1
         )(x_n, u_last)

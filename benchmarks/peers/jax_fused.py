@@ -7,8 +7,9 @@ layout ``(N, 2, K)``, sample 0 kept at the nominal,
 the same clip, weights and update — written the way one would by hand for this one
 problem: flat ``(K,)`` arrays per state component, no primitives, no dicts, no
 concatenated constraint vectors, the constraint count summed directly. Every number is
-a traced argument (nothing is constant-folded), as in the library, so the two compile to
-comparable programs and the ratio library / this is what the composition costs.
+a traced argument (nothing is constant-folded), as in the library, and it compiles with the
+library's XLA options (:mod:`mpcbuilder.compiler`), so the two compile to comparable
+programs and the ratio library / this is what the composition costs.
 
 It returns only what a controller needs (``u0`` and the next solver state); the library
 additionally returns the nominal's predicted trajectory and cost statistics, and the
@@ -33,6 +34,7 @@ import numpy as np
 
 from benchmarks.peers import Numbers
 from mpcbuilder import noise
+from mpcbuilder.compiler import compiler_options
 
 F32 = jnp.float32
 _HUGE = 3.0e38  # same stand-in for non-finite costs as the library
@@ -210,7 +212,9 @@ class Runner:
             jnp.zeros((2,), F32),
             jax.random.key(seed),
         )
-        fn = jax.jit(step, static_argnames="num_samples")
+        # The library's XLA options (mpcbuilder.compiler): same compiler, same settings, so
+        # the ratio to this step is the cost of the abstraction and nothing else.
+        fn = jax.jit(step, static_argnames="num_samples", compiler_options=compiler_options())
         t0 = time.perf_counter()
         traced = fn.trace(self.p, *self.state, num_samples=num_samples)
         t1 = time.perf_counter()
@@ -229,5 +233,5 @@ class Runner:
 def jitted_sample_costs(nums: Numbers) -> Any:
     """``samples (K, N, 2), u_prev (2,) -> costs (K,)`` for the peer test and breakdown."""
     p = params(nums)
-    fn = jax.jit(sample_costs)
+    fn = jax.jit(sample_costs, compiler_options=compiler_options())
     return lambda samples, u_prev: fn(p, jnp.asarray(samples, F32), jnp.asarray(u_prev, F32))
