@@ -84,9 +84,7 @@ class Penalty:
             n = jnp.sum(g_viol) + jnp.sum(h_viol)
         out = self.mu * n
         if self.shaped:
-            out = out + self.quadratic * (
-                jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h)
-            )
+            out = out + self.quadratic * (jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h))
         return out
 
     def of(self, model: Primitive, s: Stage) -> Array:
