@@ -192,7 +192,7 @@ def step(
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     w = jnp.exp(-(costs - jnp.min(costs)) / p["temperature"])
     w = w / jnp.sum(w)
-    new = jnp.einsum("k,nmk->nm", w, samples)
+    new = jnp.sum(w[None, None, :] * samples, axis=-1)
     return new[0], (new, new[0], key)
 
 

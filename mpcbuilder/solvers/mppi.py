@@ -157,7 +157,9 @@ def mppi_step(
     else:
         w = jnp.exp(-(costs - best) / params.temperature)
         w = w / jnp.sum(w)
-    new = jnp.einsum("k,nmk->nm", w, samples)
+    # A reduction over the sample axis, not an einsum: XLA:CPU's dot wants the samples
+    # transposed to (K, N·n_u) and recomputes the noise for that copy.
+    new = jnp.sum(w[None, None, :] * samples, axis=-1)
     traj = ocp.rollout(x0, new, state.u_prev)
     # The nominal's MPPI cost from its rollout (one penalty over the whole g, h per stage
     # gives the same numbers as the per-group sum), instead of rolling it out again.
