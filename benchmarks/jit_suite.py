@@ -18,7 +18,8 @@ What is measured, per case and implementation:
   abstraction overhead — holds even on a machine whose speed drifts; the torch and NumPy
   peers are timed alone right after (their spinning OpenMP threads would slow XLA).
 
-Cases: ``paper`` (K sweep, all peers), ``iocp``, ``scaling_n`` and ``scaling_slots``
+Cases: ``paper`` (K sweep, all peers), ``trig`` (the same with the opt-in polynomial
+sin/cos, library and fused reference), ``iocp``, ``scaling_n`` and ``scaling_slots``
 (with least-squares growth fits), ``feasibility``, ``shooting`` (if the optax solver
 exists), ``recompile`` (every number changes each step; compilations counted),
 ``pcache`` (first-step latency of a fresh process with and without JAX's persistent
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib.util
 import json
 import math
@@ -58,6 +60,7 @@ from benchmarks.problem import (
 from mpcbuilder import MPPI, Penalty, check_feasibility
 from mpcbuilder import noise as mpcbuilder_noise
 from mpcbuilder._pytree import as_float
+from mpcbuilder.compiler import compiler_options
 from mpcbuilder.solvers.mppi import MPPIParams
 
 LIBRARY = "mpcbuilder"
@@ -67,6 +70,7 @@ PEERS = ("jax_fused", "numpy", "pytorch_mppi", "torch_compile")
 INTERLEAVED = (LIBRARY, "jax_fused")
 CASES = (
     "paper",
+    "trig",
     "iocp",
     "scaling_n",
     "scaling_slots",
@@ -330,17 +334,24 @@ def _runner(impl: str, problem: Any, k: int) -> Any:
 
 
 def measure_point(
-    ctx: Context, impls: tuple[str, ...], k: int, n: int = HORIZON, slots: int = 6
+    ctx: Context,
+    impls: tuple[str, ...],
+    k: int,
+    n: int = HORIZON,
+    slots: int = 6,
+    trig: str = "xla",
 ) -> dict[str, dict]:
     """Compile and time implementations on the paper OCP at (K, N, slots), memoised.
 
     The ones not measured yet are compiled first, then timed together
     (:func:`time_interleaved`), so the ratios between them come from the same seconds.
+    ``trig`` is the KinematicBicycle's (the point names it when it is not the default).
     """
-    point = {"K": k, "N": n, "slots": slots}
-    todo = [impl for impl in impls if (impl, k, n, slots) not in ctx.memo]
+    point = {"K": k, "N": n, "slots": slots, **({"trig": trig} if trig != "xla" else {})}
+    memo = lambda impl: (impl, k, n, slots, trig)  # noqa: E731
+    todo = [impl for impl in impls if memo(impl) not in ctx.memo]
     runners: dict[str, Any] = {}
-    problem = paper_problem(horizon=n, n_slots=slots)
+    problem = paper_problem(horizon=n, n_slots=slots, trig=trig)
     for impl in todo:
         ctx.progress(f"{impl} {_fmt_point(point)}")
         try:
@@ -350,7 +361,7 @@ def measure_point(
         except Exception as e:  # noqa: BLE001 - a failing implementation is a result too
             row = _row("", point, impl, None, None, error=f"{type(e).__name__}: {e}")
             ctx.progress(f"  {impl} failed: {row['error']}")
-            ctx.memo[(impl, k, n, slots)] = row
+            ctx.memo[memo(impl)] = row
     # The JAX implementations alternate; torch and NumPy run alone, because their
     # OpenMP/BLAS threads keep spinning after each call and would slow XLA's next one.
     groups = [[i for i in runners if i in INTERLEAVED]]
@@ -371,8 +382,8 @@ def measure_point(
             row = _row("", point, impl, runner.compile_info, lat[impl])
         if impl == LIBRARY:
             row["_runner"] = runner  # the breakdown case reuses it; dropped from the JSON
-        ctx.memo[(impl, k, n, slots)] = row
-    return {impl: ctx.memo[(impl, k, n, slots)] for impl in impls}
+        ctx.memo[memo(impl)] = row
+    return {impl: ctx.memo[memo(impl)] for impl in impls}
 
 
 def measure(ctx: Context, impl: str, k: int, n: int = HORIZON, slots: int = 6) -> dict:
@@ -381,7 +392,12 @@ def measure(ctx: Context, impl: str, k: int, n: int = HORIZON, slots: int = 6) -
 
 
 def add_point(
-    ctx: Context, peers: tuple[str, ...], k: int, n: int = HORIZON, slots: int = 6
+    ctx: Context,
+    peers: tuple[str, ...],
+    k: int,
+    n: int = HORIZON,
+    slots: int = 6,
+    trig: str = "xla",
 ) -> dict:
     """The library and the given peers at one point, with ratios; appends the rows."""
     chosen = tuple(
@@ -389,7 +405,7 @@ def add_point(
         for peer in peers
         if ctx.use(peer) and (peer != "torch_compile" or k in ctx.s.torch_compile_ks)
     )
-    rows = measure_point(ctx, (LIBRARY, *chosen), k, n, slots)
+    rows = measure_point(ctx, (LIBRARY, *chosen), k, n, slots, trig)
     lib = rows[LIBRARY]
     ratios = {}
     peer_rows = []
@@ -412,6 +428,16 @@ def case_paper(ctx: Context) -> None:
         add_point(ctx, PEERS, k)
 
 
+def case_trig(ctx: Context) -> None:
+    """The paper's OCP with the opt-in ``KinematicBicycle(trig="polynomial")``.
+
+    Library and fused reference both compute sin/cos with :func:`mpcbuilder.trig.sincos`
+    (same maths), next to the default rows of the ``paper`` case.
+    """
+    for k in ctx.s.ks:
+        add_point(ctx, ("jax_fused",), k, trig="polynomial")
+
+
 def case_iocp(ctx: Context) -> None:
     """iOCP(LaneKeep → LaneChange), 6 vehicles: two state copies rolled out per sample."""
     for k in ctx.s.iocp_ks:
@@ -423,7 +449,7 @@ def case_iocp(ctx: Context) -> None:
             row = _row(
                 ctx.case, point, LIBRARY, runner.compile_info, time_calls(runner.step, ctx.s)
             )
-            plain = ctx.memo.get((LIBRARY, k, HORIZON, 6))
+            plain = ctx.memo.get((LIBRARY, k, HORIZON, 6, "xla"))
             if plain and "median_ms" in plain:
                 row["over_plain_ocp"] = row["median_ms"] / plain["median_ms"]
                 ctx.notes.append(
@@ -508,7 +534,7 @@ def case_scaling_n(ctx: Context) -> None:
         "K·N",
         xs,
         (LIBRARY, "jax_fused"),
-        lambda impl: [ctx.memo.get((impl, k, n, 6), {}) for n in ctx.s.ns],
+        lambda impl: [ctx.memo.get((impl, k, n, 6, "xla"), {}) for n in ctx.s.ns],
     )
     ks = ctx.s.ks
     _fit_rows(
@@ -517,7 +543,7 @@ def case_scaling_n(ctx: Context) -> None:
         "K·N",
         [float(kk * HORIZON) for kk in ks],
         (LIBRARY, "jax_fused"),
-        lambda impl: [ctx.memo.get((impl, kk, HORIZON, 6), {}) for kk in ks],
+        lambda impl: [ctx.memo.get((impl, kk, HORIZON, 6, "xla"), {}) for kk in ks],
     )
 
 
@@ -532,7 +558,7 @@ def case_scaling_slots(ctx: Context) -> None:
         "slots",
         [float(s) for s in ctx.s.slots],
         (LIBRARY, "jax_fused"),
-        lambda impl: [ctx.memo.get((impl, k, HORIZON, sl), {}) for sl in ctx.s.slots],
+        lambda impl: [ctx.memo.get((impl, k, HORIZON, sl, "xla"), {}) for sl in ctx.s.slots],
     )
 
 
@@ -861,13 +887,16 @@ def case_breakdown(ctx: Context) -> None:
         return ocp.rollout(x0, us, u_prev), ocp.mppi_cost(x0, us, u_prev, penalty)
 
     fused_p = jax_fused.params(nums)
+    # Compiled as the library compiles its steps (mpcbuilder.compiler), so the pieces add
+    # up to the steps measured below.
+    jit = functools.partial(jax.jit, compiler_options=compiler_options())
     pieces = [
-        ("noise (threefry normal, N×2×K)", jax.jit(noise), (key,)),
-        ("sample costs: library mppi_costs", jax.jit(lib_costs), (p.ocp, x0, samples, u_prev)),
-        ("sample costs: jax_fused", jax.jit(jax_fused.sample_costs), (fused_p, samples, u_prev)),
+        ("noise (threefry normal, N×2×K)", jit(noise), (key,)),
+        ("sample costs: library mppi_costs", jit(lib_costs), (p.ocp, x0, samples, u_prev)),
+        ("sample costs: jax_fused", jit(jax_fused.sample_costs), (fused_p, samples, u_prev)),
         (
             "library extras: nominal rollout + cost",
-            jax.jit(lib_nominal_extras),
+            jit(lib_nominal_extras),
             (p.ocp, x0, samples[0], u_prev),
         ),
     ]
@@ -906,6 +935,7 @@ def case_breakdown(ctx: Context) -> None:
 
 CASE_FUNCS: dict[str, Callable[[Context], None]] = {
     "paper": case_paper,
+    "trig": case_trig,
     "iocp": case_iocp,
     "scaling_n": case_scaling_n,
     "scaling_slots": case_scaling_slots,

@@ -137,12 +137,15 @@ def _gap() -> tuple[np.ndarray, np.ndarray]:
     return _SIX[idx, 0].copy(), _SIX[idx, 2].copy()
 
 
-def paper_problem(horizon: int = HORIZON, n_slots: int = 6, scene: Scene | None = None) -> Problem:
+def paper_problem(
+    horizon: int = HORIZON, n_slots: int = 6, scene: Scene | None = None, trig: str = "xla"
+) -> Problem:
     """KBM ⊕ LaneChange ⊕ ConstantSpeed ⊕ SurroundingVehicles(n_slots), all defaults.
 
     ``n_slots = 0`` leaves the SurroundingVehicles primitive out (a zero-slot group has
     nothing to compute), which is what a user with no traffic would compose. ``scene``
-    replaces :func:`make_scene`'s cars (its size then sets the slot count).
+    replaces :func:`make_scene`'s cars (its size then sets the slot count). ``trig`` is
+    the KinematicBicycle's (``"polynomial"`` is the opt-in fast sin/cos).
     """
     scene = make_scene(n_slots) if scene is None else scene
     n_slots = scene.n
@@ -150,7 +153,7 @@ def paper_problem(horizon: int = HORIZON, n_slots: int = 6, scene: Scene | None 
     lane_change = LaneChange(
         y_ref=Y_TARGET, gap_x=gap_x, gap_v=gap_v, gap_active=np.ones((2,), bool)
     )
-    parts = [KinematicBicycle(), lane_change, ConstantSpeed(v_ref=V_REF)]
+    parts = [KinematicBicycle(trig=trig), lane_change, ConstantSpeed(v_ref=V_REF)]
     if n_slots > 0:
         parts.append(_vehicles(scene))
     ocp = OCP(parts, dt=DT, horizon=horizon)

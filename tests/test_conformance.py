@@ -38,6 +38,7 @@ def _vehicles() -> SurroundingVehicles:
 
 TABLE_I = {
     "KinematicBicycle": KinematicBicycle(),
+    "KinematicBicycle(trig=polynomial)": KinematicBicycle(trig="polynomial"),
     "LaneKeep": LaneKeep(y_ref=0.0),
     "LaneChange": LaneChange(
         y_ref=4.0, gap_x=[30.0, -25.0], gap_v=[22.0, 25.0], gap_active=[True, True]

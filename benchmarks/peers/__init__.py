@@ -22,6 +22,9 @@ sees ``x_N`` with the last input held, so its rate terms vanish):
   velocity: ``g = A(1 − √((dx/A)² + (dy/B)² + 1e−12))``;
 * ``C_k = J_k + μ·#{g_k > 0}``, summed over the 21 stages.
 
+With ``KinematicBicycle(trig="polynomial")`` the JAX peer computes sin/cos the same way
+(:func:`mpcbuilder.trig.sincos`); NumPy and torch keep their own, which agree to ~1e-7.
+
 Peers take their numbers from :class:`Numbers`, read off the library's OCP object (the
 primitives' fields, ``Penalty()`` and ``MPPIParams()`` defaults), so they follow the
 library when a default weight is retuned; the maths itself is written out in each peer,
@@ -83,6 +86,7 @@ class Numbers:
     u_max: np.ndarray
     noise_std: np.ndarray  # (2,)
     temperature: np.float32
+    trig: str = "xla"  # the KinematicBicycle's sin/cos; the JAX peer follows it
 
     @property
     def n_slots(self) -> int:
@@ -149,4 +153,5 @@ def numbers(problem: Problem) -> Numbers:
         u_max=_f(ocp.u_max),
         noise_std=_f(mppi.noise_std),
         temperature=_f(mppi.temperature)[()],
+        trig=kbm.trig,
     )

@@ -35,6 +35,7 @@ import numpy as np
 from benchmarks.peers import Numbers
 from mpcbuilder import noise
 from mpcbuilder.compiler import compiler_options
+from mpcbuilder.trig import sincos
 
 F32 = jnp.float32
 _HUGE = 3.0e38  # same stand-in for non-finite costs as the library
@@ -76,14 +77,19 @@ def params(nums: Numbers) -> dict[str, jax.Array]:
     return out
 
 
-def _stage(p, x, y, th, v, a, d, ap, dp, t, pvx, pvy):
+def _sincos(angle, trig: str):
+    return sincos(angle) if trig == "polynomial" else (jnp.sin(angle), jnp.cos(angle))
+
+
+def _stage(p, x, y, th, v, a, d, ap, dp, t, pvx, pvy, trig):
     """Stage cost ``C_k`` of every sample and the ego derivatives (all ``(K,)``)."""
     dt = p["dt"]
     # Kinematic bicycle, tan-free form (the library's KinematicBicycle.dynamics).
-    tb = (p["l_r"] / (p["l_f"] + p["l_r"])) * jnp.sin(d) / jnp.cos(d)
+    sin_d, cos_d = _sincos(d, trig)
+    tb = (p["l_r"] / (p["l_f"] + p["l_r"])) * sin_d / cos_d
     cos_b = jax.lax.rsqrt(1.0 + tb * tb)
     sin_b = tb * cos_b
-    c, s = jnp.cos(th), jnp.sin(th)
+    s, c = _sincos(th, trig)
     dx = v * (c * cos_b - s * sin_b)
     dy = v * (s * cos_b + c * sin_b)
     dth = v * sin_b / p["l_r"]
@@ -124,12 +130,14 @@ def _stage(p, x, y, th, v, a, d, ap, dp, t, pvx, pvy):
     return cost + p["mu"] * n, dx, dy, dth
 
 
-def sample_costs(p: dict[str, jax.Array], samples: jax.Array, u_prev: jax.Array) -> jax.Array:
+def sample_costs(
+    p: dict[str, jax.Array], samples: jax.Array, u_prev: jax.Array, trig: str = "xla"
+) -> jax.Array:
     """``Σ_k C_k`` of each clipped input sequence; ``samples`` is ``(K, N, 2)``."""
-    return _time_major_costs(p, samples[:, :, 0].T, samples[:, :, 1].T, u_prev)
+    return _time_major_costs(p, samples[:, :, 0].T, samples[:, :, 1].T, u_prev, trig)
 
 
-def _time_major_costs(p, a_seq: jax.Array, d_seq: jax.Array, u_prev: jax.Array) -> jax.Array:
+def _time_major_costs(p, a_seq: jax.Array, d_seq: jax.Array, u_prev: jax.Array, trig: str):
     """The costs from ``(N, K)`` acceleration and steering rows (one contiguous row a step)."""
     horizon, k_samples = a_seq.shape
     dt = p["dt"]
@@ -151,7 +159,7 @@ def _time_major_costs(p, a_seq: jax.Array, d_seq: jax.Array, u_prev: jax.Array) 
     def body(carry, inputs):
         x, y, th, v, ap, dp, pvx, pvy, total = carry
         a, d, t = inputs
-        c, dx, dy, dth = _stage(p, x, y, th, v, a, d, ap, dp, t, pvx, pvy)
+        c, dx, dy, dth = _stage(p, x, y, th, v, a, d, ap, dp, t, pvx, pvy, trig)
         nxt = (
             x + dx * dt,
             y + dy * dt,
@@ -167,7 +175,7 @@ def _time_major_costs(p, a_seq: jax.Array, d_seq: jax.Array, u_prev: jax.Array) 
 
     (x, y, th, v, ap, dp, pvx, pvy, total), _ = jax.lax.scan(body, carry0, (a_seq, d_seq, ts))
     # Terminal stage: x_N with u_{N-1} held, so the rate terms vanish.
-    c, _, _, _ = _stage(p, x, y, th, v, ap, dp, ap, dp, horizon * dt, pvx, pvy)
+    c, _, _, _ = _stage(p, x, y, th, v, ap, dp, ap, dp, horizon * dt, pvx, pvy, trig)
     return total + c
 
 
@@ -177,6 +185,7 @@ def step(
     u_prev: jax.Array,
     key: jax.Array,
     num_samples: int,
+    trig: str = "xla",
 ) -> tuple[jax.Array, tuple[jax.Array, jax.Array, jax.Array]]:
     """One MPPI step, the library's algorithm; returns ``u0`` and ``(nominal, u_prev, key)``."""
     key, sub = noise.split(key)
@@ -188,7 +197,7 @@ def step(
     eps = jnp.where(jax.lax.broadcasted_iota(jnp.int32, eps.shape, 2) == 0, 0.0, eps)
     lo, hi = p["u_min"].reshape(1, n_u, 1), p["u_max"].reshape(1, n_u, 1)
     samples = jnp.clip(nominal[:, :, None] + eps, lo, hi)
-    costs = _time_major_costs(p, samples[:, 0], samples[:, 1], u_prev)
+    costs = _time_major_costs(p, samples[:, 0], samples[:, 1], u_prev, trig)
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     w = jnp.exp(-(costs - jnp.min(costs)) / p["temperature"])
     w = w / jnp.sum(w)
@@ -214,9 +223,11 @@ class Runner:
         )
         # The library's XLA options (mpcbuilder.compiler): same compiler, same settings, so
         # the ratio to this step is the cost of the abstraction and nothing else.
-        fn = jax.jit(step, static_argnames="num_samples", compiler_options=compiler_options())
+        fn = jax.jit(
+            step, static_argnames=("num_samples", "trig"), compiler_options=compiler_options()
+        )
         t0 = time.perf_counter()
-        traced = fn.trace(self.p, *self.state, num_samples=num_samples)
+        traced = fn.trace(self.p, *self.state, num_samples=num_samples, trig=nums.trig)
         t1 = time.perf_counter()
         lowered = traced.lower()
         t2 = time.perf_counter()
@@ -233,5 +244,7 @@ class Runner:
 def jitted_sample_costs(nums: Numbers) -> Any:
     """``samples (K, N, 2), u_prev (2,) -> costs (K,)`` for the peer test and breakdown."""
     p = params(nums)
-    fn = jax.jit(sample_costs, compiler_options=compiler_options())
-    return lambda samples, u_prev: fn(p, jnp.asarray(samples, F32), jnp.asarray(u_prev, F32))
+    fn = jax.jit(sample_costs, static_argnames="trig", compiler_options=compiler_options())
+    return lambda samples, u_prev: fn(
+        p, jnp.asarray(samples, F32), jnp.asarray(u_prev, F32), trig=nums.trig
+    )

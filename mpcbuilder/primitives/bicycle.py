@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import jax
 import jax.numpy as jnp
 
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
 from mpcbuilder.primitive import DELTA, INPUTS, Array, Primitive, Shape, State
+from mpcbuilder.trig import sincos
 
 #: Vehicle length of highway-env's ``Vehicle`` [m]; its axles sit at +-LENGTH/2.
 HIGHWAY_ENV_LENGTH = 5.0
@@ -33,27 +36,40 @@ class KinematicBicycle(Primitive):
     Attributes:
       l_f: distance from the centre of mass to the front axle [m], default 2.5.
       l_r: distance from the centre of mass to the rear axle [m], default 2.5.
+      trig: how ``sin``/``cos`` of ``delta`` and ``theta`` are computed (static):
+        ``"xla"`` (default) with ``jnp.sin``/``jnp.cos``, or the opt-in
+        ``"polynomial"`` with :func:`mpcbuilder.trig.sincos`, much faster on XLA:CPU
+        (an MPPI step on the paper's OCP about a quarter faster) and accurate to 1e-7
+        absolute instead of about 3e-8; see :mod:`mpcbuilder.trig`.
       name: label used in reports, default ``"ego"``.
     """
 
     l_f: Array = 2.5
     l_r: Array = 2.5
+    trig: Literal["xla", "polynomial"] = static("xla")
     name: str = static("ego")
 
     input_names = INPUTS
 
     def __post_init__(self) -> None:
+        if self.trig not in ("xla", "polynomial"):
+            raise ValueError(f"trig must be 'xla' or 'polynomial', got {self.trig!r}")
         convert_fields(self, floats=("l_f", "l_r"))
 
     def state_spec(self) -> dict[str, Shape]:
         return {"x": (), "y": (), "theta": (), "v": ()}
 
+    def _sincos(self, angle: Array) -> tuple[Array, Array]:
+        if self.trig == "polynomial":
+            return sincos(angle)
+        return jnp.sin(angle), jnp.cos(angle)
+
     def dynamics(self, x: State, u: Array) -> dict[str, Array]:
-        delta = u[DELTA]
-        t = (self.l_r / (self.l_f + self.l_r)) * jnp.sin(delta) / jnp.cos(delta)
+        sin_d, cos_d = self._sincos(u[DELTA])
+        t = (self.l_r / (self.l_f + self.l_r)) * sin_d / cos_d
         cos_b = jax.lax.rsqrt(1.0 + t * t)
         sin_b = t * cos_b
-        c, s = jnp.cos(x["theta"]), jnp.sin(x["theta"])
+        s, c = self._sincos(x["theta"])
         v = x["v"]
         return {
             "x": v * (c * cos_b - s * sin_b),
