@@ -284,7 +284,8 @@ class OCP:
         u_prev: Array | None = None,
         penalty: Penalty | None = None,
     ) -> Array:
-        """``Σ_k C_k`` of K input sequences at once, ``samples`` shaped ``(N, n_u, K)``.
+        """``Σ_k C_k`` of K input sequences at once, ``samples`` shaped ``(N, n_u, K)``
+        (or given as ``n_u`` arrays ``(N, K)``, one per input, as MPPI draws them).
 
         Equal to ``vmap(mppi_cost)`` over the last axis, organised for speed: the scan
         over the horizon is outside, the map over samples inside, with the sample axis
@@ -293,9 +294,8 @@ class OCP:
         on XLA:CPU than mapping a per-sample scan over ``(K, N, n_u)`` samples).
         """
         penalty = Penalty() if penalty is None else penalty
-        samples = jnp.asarray(samples, DTYPE)
-        check_shape("mppi_costs", "samples", samples, (self.horizon, self.n_u, samples.shape[-1]))
-        k = samples.shape[-1]
+        rows = self._input_rows(samples)
+        k = rows[0].shape[-1]
         x0 = self.initial_state(x0)
         u_prev = jnp.zeros((self.n_u,), DTYPE) if u_prev is None else jnp.asarray(u_prev, DTYPE)
         # States the inputs never reach (surrounding vehicles at constant velocity) are the
@@ -319,10 +319,6 @@ class OCP:
             x_next, c = step(x, up, u, t)
             return (x_next, u, total + c), None
 
-        # Each input travels as its own (N, K) row stack, stacked into u only inside the
-        # vmapped stage: a (2, K) slice of the samples read twice (u[0], u[1]) makes XLA
-        # outline the read, and LLVM then leaves the whole stage kernel unvectorised.
-        rows = tuple(samples[:, i, :] for i in range(self.n_u))
         u_prev = tuple(jnp.broadcast_to(u_prev[i], (k,)) for i in range(self.n_u))
         carry = (x0, u_prev, jnp.zeros((k,), DTYPE))
         (x_n, u_last, total), _ = jax.lax.scan(body, carry, (rows, self._times()))
@@ -331,6 +327,25 @@ class OCP:
             lambda x, u: self._terminal(x, u, stage_cost), in_axes=(axes, -1), out_axes=-1
         )(x_n, u_last)
         return total + terminal
+
+    def _input_rows(self, samples: Array | tuple[Array, ...]) -> tuple[Array, ...]:
+        """``samples`` as one ``(N, K)`` array per input.
+
+        Each input travels as its own row stack into the scan, stacked into ``u`` only
+        inside the vmapped stage: a ``(2, K)`` slice of the samples read twice (``u[0]``,
+        ``u[1]``) makes XLA outline the read, and LLVM then leaves the whole stage kernel
+        unvectorised.
+        """
+        if isinstance(samples, (tuple, list)):
+            rows = tuple(jnp.asarray(r, DTYPE) for r in samples)
+            if len(rows) != self.n_u:
+                raise ValueError(f"mppi_costs: {len(rows)} input rows for n_u = {self.n_u}")
+            for i, r in enumerate(rows):
+                check_shape("mppi_costs", f"samples[{i}]", r, (self.horizon, rows[0].shape[-1]))
+            return rows
+        samples = jnp.asarray(samples, DTYPE)
+        check_shape("mppi_costs", "samples", samples, (self.horizon, self.n_u, samples.shape[-1]))
+        return tuple(samples[:, i, :] for i in range(self.n_u))
 
     def input_driven_states(self, x0: Mapping[str, Array], u: Array) -> frozenset[str]:
         """Names of the states whose trajectory depends on the inputs (structure only).

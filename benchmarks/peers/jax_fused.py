@@ -191,17 +191,19 @@ def step(
     key, sub = noise.split(key)
     nominal = jnp.concatenate([nominal[1:], nominal[-1:]], axis=0)
     horizon, n_u = nominal.shape
-    # The library's layout: (N, n_u, K), samples last, drawn with the same key.
-    eps = noise.normal(sub, (horizon, n_u, num_samples), F32)
-    eps = eps * p["noise_std"].reshape(1, n_u, 1)
-    eps = jnp.where(jax.lax.broadcasted_iota(jnp.int32, eps.shape, 2) == 0, 0.0, eps)
-    lo, hi = p["u_min"].reshape(1, n_u, 1), p["u_max"].reshape(1, n_u, 1)
-    samples = jnp.clip(nominal[:, :, None] + eps, lo, hi)
-    costs = _time_major_costs(p, samples[:, 0], samples[:, 1], u_prev, trig)
+    # The library's draws (N, n_u, K) with the same key, split into one (N, K) row
+    # stack per input, the sample axis last.
+    z = noise.normal(sub, (horizon, n_u, num_samples), F32)
+    z = jnp.where(jax.lax.broadcasted_iota(jnp.int32, z.shape, 2) == 0, 0.0, z)
+    a_seq, d_seq = (
+        jnp.clip(nominal[:, i, None] + p["noise_std"][i] * z[:, i, :], p["u_min"][i], p["u_max"][i])
+        for i in range(n_u)
+    )
+    costs = _time_major_costs(p, a_seq, d_seq, u_prev, trig)
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     w = jnp.exp(-(costs - jnp.min(costs)) / p["temperature"])
     w = w / jnp.sum(w)
-    new = jnp.sum(w[None, None, :] * samples, axis=-1)
+    new = jnp.stack([a_seq @ w, d_seq @ w], axis=1)
     return new[0], (new, new[0], key)
 
 

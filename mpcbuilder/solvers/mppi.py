@@ -140,16 +140,20 @@ def mppi_step(
     nominal = shift(state.nominal)
     n, m = nominal.shape
     k = params.num_samples
-    # Samples are laid out (N, n_u, K), the sample axis last: see OCP.mppi_costs. The
-    # draws come from mpcbuilder.noise (Threefry unrolled), not jax.random (rolled on CPU).
-    eps = noise.normal(sub, (n, m, k), DTYPE) * jnp.reshape(params.noise_std, (1, m, 1))
+    # One (N, K) row stack of samples per input, the sample axis last (see
+    # OCP.mppi_costs). The draws come from mpcbuilder.noise (Threefry unrolled), not
+    # jax.random (rolled on CPU).
+    z = noise.normal(sub, (n, m, k), DTYPE)
     if params.include_nominal:
         # A mask, not .at[..., 0].set: an in-place update would make XLA fuse the whole
         # noise computation into an update-slice kernel, which it does not vectorise.
-        eps = jnp.where(jax.lax.broadcasted_iota(jnp.int32, eps.shape, 2) == 0, 0.0, eps)
-    samples = ocp.clip(nominal[:, :, None] + eps, axis=1)
+        z = jnp.where(jax.lax.broadcasted_iota(jnp.int32, z.shape, 2) == 0, 0.0, z)
+    rows = tuple(
+        jnp.clip(nominal[:, i, None] + params.noise_std[i] * z[:, i, :], ocp.u_min[i], ocp.u_max[i])
+        for i in range(m)
+    )
     x0 = ocp.initial_state(x0)
-    costs = ocp.mppi_costs(x0, samples, state.u_prev, params.penalty)
+    costs = ocp.mppi_costs(x0, rows, state.u_prev, params.penalty)
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     best = jnp.min(costs)
     if params.ess_floor:
@@ -157,9 +161,9 @@ def mppi_step(
     else:
         w = jnp.exp(-(costs - best) / params.temperature)
         w = w / jnp.sum(w)
-    # A reduction over the sample axis, not an einsum: XLA:CPU's dot wants the samples
-    # transposed to (K, N·n_u) and recomputes the noise for that copy.
-    new = jnp.sum(w[None, None, :] * samples, axis=-1)
+    # The weighted average as matrix-vector products over the very rows the rollout
+    # read (XLA:CPU then reuses those buffers; a reduction recomputed the noise for itself).
+    new = jnp.stack([r @ w for r in rows], axis=1)
     traj = ocp.rollout(x0, new, state.u_prev)
     # The nominal's MPPI cost from its rollout (one penalty over the whole g, h per stage
     # gives the same numbers as the per-group sum), instead of rolling it out again.
