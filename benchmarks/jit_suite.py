@@ -57,7 +57,7 @@ from benchmarks.problem import (
     paper_problem,
     varied_problem,
 )
-from mpcbuilder import MPPI, Penalty, check_feasibility
+from mpcbuilder import MPPI, Penalty, check_feasibility, compiler
 from mpcbuilder import noise as mpcbuilder_noise
 from mpcbuilder._pytree import as_float
 from mpcbuilder.compiler import compiler_options
@@ -873,13 +873,18 @@ def case_breakdown(ctx: Context) -> None:
     penalty = Penalty()
 
     def noise(key):
-        # What the step draws (mpcbuilder.noise); jax.random.normal's rolled Threefry loop
-        # is 2-3x slower on XLA:CPU, which is why the library does not use it.
-        return mpcbuilder_noise.normal(key, (HORIZON, 2, k), jnp.float32) * std[None, :, None]
+        # What the step draws (mpcbuilder.noise) and how it scales them, one row stack per
+        # input (scaling the (N, 2, K) block by a broadcast std instead made XLA:CPU fuse
+        # the hash into an unvectorised kernel: 10x slower). jax.random.normal's rolled
+        # Threefry loop is 2-3x slower on XLA:CPU, which is why the library does not use it.
+        z = mpcbuilder_noise.normal(key, (HORIZON, 2, k), jnp.float32)
+        return tuple(std[i] * z[:, i, :] for i in range(2))
 
     def lib_costs(ocp, x0, samples, u_prev):
-        # The library's batched evaluation, in its (N, n_u, K) layout.
-        return ocp.mppi_costs(x0, jnp.transpose(samples, (1, 2, 0)), u_prev, penalty)
+        # The library's batched evaluation on one (N, K) row stack per input, as MPPI
+        # passes them.
+        rows = tuple(samples[:, :, i].T for i in range(samples.shape[-1]))
+        return ocp.mppi_costs(x0, rows, u_prev, penalty)
 
     def lib_nominal_extras(ocp, x0, us, u_prev):
         # What mppi_step computes besides the K sample costs: the new nominal's
@@ -1069,7 +1074,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         cases = tuple(c for c in CASES if not (s.quick and c in SLOW_CASES))
     selected = tuple(args.peers.split(",")) if args.peers else PEERS
+    if args.xla_defaults:
+        compiler.CPU_OPTIONS.clear()
     info = machine.machine_info()
+    info["library_xla_options"] = compiler.compiler_options()
     peers = peer_status(selected, s)
     ctx = Context(s=s, peers=peers, case_total=len(cases))
     inductor_dir = None
@@ -1163,6 +1171,12 @@ def parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="pin the run to these cores before JAX starts, e.g. 0 (python -m benchmarks "
         "only; XLA:CPU then uses one thread per pinned core, see mpcbuilder.runtime)",
+    )
+    ap.add_argument(
+        "--xla-defaults",
+        action="store_true",
+        help="compile the library's steps and the fused reference with XLA's default options "
+        "(mpcbuilder.compiler.CPU_OPTIONS emptied), to see what those options buy",
     )
     ap.add_argument("--child-first-step", type=int, default=None, help=argparse.SUPPRESS)
     return ap

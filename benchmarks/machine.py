@@ -114,4 +114,9 @@ def summary(info: dict[str, Any]) -> str:
         f"load {load[0] if load else '?'}"
         + (f" | torch threads {info['torch_threads']}" if info.get("torch_threads") else "")
         + (f" | XLA_FLAGS={info['xla_flags']}" if info.get("xla_flags") else "")
+        + (
+            f" | library XLA options {info['library_xla_options']}"
+            if "library_xla_options" in info
+            else ""
+        )
     )
