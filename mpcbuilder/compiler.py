@@ -6,8 +6,9 @@ Each becomes a kernel of its own, and when the sums are written as adds instead,
 loop emitter outlines the repeated column reads and LLVM no longer vectorises the stage
 kernel at all. With YNNPACK fusions off, XLA fuses the reductions into the stage's one
 elementwise kernel and vectorises it. Measured on the 2-core CI machine class pinned to
-one core (``python -m benchmarks --cpus 0 --cases paper``; each row in its README): the
-MPPI step on the paper's OCP drops from about 3.6 to 2.2 ms at K = 4096.
+one core, ``python -m benchmarks --cpus 0 --cases paper`` and the same with
+``--xla-defaults``: the MPPI step on the paper's OCP took 0.66 / 1.98 / 7.41 ms at
+K = 1024 / 4096 / 16384 with these options and 0.91 / 3.26 / 13.4 ms without.
 
 The options go to ``jax.jit(..., compiler_options=...)`` of the library's jitted steps
 only, so the rest of a user's program compiles as it would without mpcbuilder, and they

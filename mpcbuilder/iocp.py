@@ -17,7 +17,7 @@ from collections.abc import Mapping
 
 import jax.numpy as jnp
 
-from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
+from mpcbuilder._pytree import DTYPE, convert_fields, pytree_dataclass, static
 from mpcbuilder.ocp import OCP
 from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
 
@@ -100,9 +100,16 @@ class Intermediate(Primitive):
 
     def penalty(self, s_b: Stage) -> Array:
         """``P_k = ρ_g Σ max(0, g_B)² + ρ_h ||h_B||²`` (Algorithm 1, line 7)."""
-        g = self.target.inequality(s_b)
-        h = self.target.equality(s_b)
-        return self.rho_g * (g.clip(min=0.0) ** 2).sum() + self.rho_h * (h * h).sum()
+        # Group by group (the same sums): the concatenated g_B of a composite batches into a
+        # transposing (K, n_g) copy under MPPI's vmap, and XLA:CPU then leaves the stage
+        # kernel unvectorised (the iOCP step took 2.8x the plain OCP's instead of ~2x).
+        total = jnp.zeros((), DTYPE)
+        for g, h in self.target.constraint_groups(s_b):
+            if g.size:
+                total = total + self.rho_g * jnp.sum(jnp.maximum(g, 0.0) ** 2)
+            if h.size:
+                total = total + self.rho_h * jnp.sum(h * h)
+        return total
 
     def cost(self, s: Stage) -> Array:
         s_a, s_b = self.split(s)

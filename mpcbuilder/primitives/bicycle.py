@@ -39,8 +39,9 @@ class KinematicBicycle(Primitive):
       trig: how ``sin``/``cos`` of ``delta`` and ``theta`` are computed (static):
         ``"xla"`` (default) with ``jnp.sin``/``jnp.cos``, or the opt-in
         ``"polynomial"`` with :func:`mpcbuilder.trig.sincos`, much faster on XLA:CPU
-        (an MPPI step on the paper's OCP about a quarter faster) and accurate to 1e-7
-        absolute instead of about 3e-8; see :mod:`mpcbuilder.trig`.
+        (the MPPI step on the paper's OCP 21-30 % faster for K = 1024-16384 on one
+        core, ``python -m benchmarks --cpus 0 --cases paper,trig``) and accurate to
+        1e-7 absolute instead of about 3e-8; see :mod:`mpcbuilder.trig`.
       name: label used in reports, default ``"ego"``.
     """
 
