@@ -102,7 +102,7 @@ class Intermediate(Primitive):
         """``P_k = ρ_g Σ max(0, g_B)² + ρ_h ||h_B||²`` (Algorithm 1, line 7)."""
         # Group by group (the same sums): the concatenated g_B of a composite batches into a
         # transposing (K, n_g) copy under MPPI's vmap, and XLA:CPU then leaves the stage
-        # kernel unvectorised (the iOCP step took 2.8x the plain OCP's instead of ~2x).
+        # kernel unvectorised (the iOCP step took 2.8x the plain OCP's; now 1.6x).
         total = jnp.zeros((), DTYPE)
         for g, h in self.target.constraint_groups(s_b):
             if g.size:

@@ -3,9 +3,9 @@
 Why: XLA:CPU's ``sin`` and ``cos`` are accurate to half an ulp but slow: ``jnp.sin(x) +
 jnp.cos(x)`` on 65 536 float32 angles took about 600 µs on the 2-core CI machine class,
 and :func:`sincos` 41 µs (``jax.jit`` of each, pinned to one core). In a kinematic
-bicycle rollout the four trigonometric calls per sample and step were about a third of
-the MPPI step. :func:`sincos` is opt-in (``KinematicBicycle(trig="polynomial")``)
-because it is less accurate than XLA's functions:
+bicycle rollout the four trigonometric calls per sample and step were about a quarter
+of the MPPI step (``jax.profiler`` trace at K = 4096). :func:`sincos` is opt-in
+(``KinematicBicycle(trig="polynomial")``) because it is less accurate than XLA's functions:
 
 * method: ``x = k·π/2 + r`` with ``k = round(2x/π)`` and a three-part Cody-Waite
   split of π/2 (Cephes' ``DP1..DP3``), then Cephes' ``sinf``/``cosf`` minimax
