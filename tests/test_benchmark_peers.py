@@ -96,6 +96,25 @@ def test_jax_fused_peer_matches_library(case):
     _check(jax_fused.jitted_sample_costs(numbers(problem))(samples, U_PREV), lib)
 
 
+def test_jax_fused_peer_matches_library_with_polynomial_trig():
+    # The `trig` case: both compute sin/cos with mpcbuilder.trig.sincos.
+    problem = paper_problem(trig="polynomial")
+    samples = perturbed(problem, seed=11, num=NUM, nominal_scale=1.0)
+    ocp, x0 = problem.ocp, problem.x0
+    lib = jax.jit(jax.vmap(lambda us: ocp.mppi_cost(x0, us, jnp.asarray(U_PREV))))(samples)
+    nums = numbers(problem)
+    assert nums.trig == "polynomial"
+    _check(jax_fused.jitted_sample_costs(nums)(samples, U_PREV), np.asarray(lib))
+    # The costs agree to 1e-7 either way, so check the peer really computes it that way.
+    args = (jax_fused.params(nums), jnp.asarray(samples), jnp.asarray(U_PREV))
+    lowered = {
+        trig: jax.jit(jax_fused.sample_costs, static_argnames="trig").lower(*args, trig=trig)
+        for trig in ("xla", "polynomial")
+    }
+    assert "sine" in lowered["xla"].as_text()
+    assert "sine" not in lowered["polynomial"].as_text()
+
+
 def test_pytorch_mppi_peer_matches_library(case):
     ok, why = torch_mppi.pytorch_mppi_available()
     if not ok:
