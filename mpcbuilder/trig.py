@@ -18,10 +18,16 @@ of the MPPI step (``jax.profiler`` trace at K = 4096). :func:`sincos` is opt-in
 
 from __future__ import annotations
 
+from typing import Literal
+
 import jax.numpy as jnp
 import numpy as np
 
 from mpcbuilder.primitive import Array
+
+#: How a model may compute sin/cos: XLA's functions, or :func:`sincos`.
+Method = Literal["xla", "polynomial"]
+METHODS: tuple[str, ...] = ("xla", "polynomial")
 
 _F = np.float32
 _TWO_OVER_PI = _F(2.0 / np.pi)
@@ -49,3 +55,11 @@ def sincos(x: Array) -> tuple[Array, Array]:
     sin = jnp.where((q & 2) == 2, -sin, sin)
     cos = jnp.where(((q + 1) & 2) == 2, -cos, cos)
     return sin, cos
+
+
+def sin_cos(x: Array, method: Method = "xla") -> tuple[Array, Array]:
+    """``(sin x, cos x)`` by ``method``: ``"xla"`` (``jnp.sin``/``jnp.cos``) or
+    ``"polynomial"`` (:func:`sincos`). ``method`` is structure (a Python string)."""
+    if method == "polynomial":
+        return sincos(x)
+    return jnp.sin(x), jnp.cos(x)

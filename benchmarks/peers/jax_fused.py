@@ -35,7 +35,7 @@ import numpy as np
 from benchmarks.peers import Numbers
 from mpcbuilder import noise
 from mpcbuilder.compiler import compiler_options
-from mpcbuilder.trig import sincos
+from mpcbuilder.trig import sin_cos
 
 F32 = jnp.float32
 _HUGE = 3.0e38  # same stand-in for non-finite costs as the library
@@ -77,19 +77,15 @@ def params(nums: Numbers) -> dict[str, jax.Array]:
     return out
 
 
-def _sincos(angle, trig: str):
-    return sincos(angle) if trig == "polynomial" else (jnp.sin(angle), jnp.cos(angle))
-
-
 def _stage(p, x, y, th, v, a, d, ap, dp, t, pvx, pvy, trig):
     """Stage cost ``C_k`` of every sample and the ego derivatives (all ``(K,)``)."""
     dt = p["dt"]
     # Kinematic bicycle, tan-free form (the library's KinematicBicycle.dynamics).
-    sin_d, cos_d = _sincos(d, trig)
+    sin_d, cos_d = sin_cos(d, trig)
     tb = (p["l_r"] / (p["l_f"] + p["l_r"])) * sin_d / cos_d
     cos_b = jax.lax.rsqrt(1.0 + tb * tb)
     sin_b = tb * cos_b
-    s, c = _sincos(th, trig)
+    s, c = sin_cos(th, trig)
     dx = v * (c * cos_b - s * sin_b)
     dy = v * (s * cos_b + c * sin_b)
     dth = v * sin_b / p["l_r"]

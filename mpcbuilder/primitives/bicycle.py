@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import jax
-import jax.numpy as jnp
 
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
 from mpcbuilder.primitive import DELTA, INPUTS, Array, Primitive, Shape, State
-from mpcbuilder.trig import sincos
+from mpcbuilder.trig import METHODS, Method, sin_cos
 
 #: Vehicle length of highway-env's ``Vehicle`` [m]; its axles sit at +-LENGTH/2.
 HIGHWAY_ENV_LENGTH = 5.0
@@ -47,30 +44,25 @@ class KinematicBicycle(Primitive):
 
     l_f: Array = 2.5
     l_r: Array = 2.5
-    trig: Literal["xla", "polynomial"] = static("xla")
+    trig: Method = static("xla")
     name: str = static("ego")
 
     input_names = INPUTS
 
     def __post_init__(self) -> None:
-        if self.trig not in ("xla", "polynomial"):
-            raise ValueError(f"trig must be 'xla' or 'polynomial', got {self.trig!r}")
+        if self.trig not in METHODS:
+            raise ValueError(f"trig must be one of {METHODS}, got {self.trig!r}")
         convert_fields(self, floats=("l_f", "l_r"))
 
     def state_spec(self) -> dict[str, Shape]:
         return {"x": (), "y": (), "theta": (), "v": ()}
 
-    def _sincos(self, angle: Array) -> tuple[Array, Array]:
-        if self.trig == "polynomial":
-            return sincos(angle)
-        return jnp.sin(angle), jnp.cos(angle)
-
     def dynamics(self, x: State, u: Array) -> dict[str, Array]:
-        sin_d, cos_d = self._sincos(u[DELTA])
+        sin_d, cos_d = sin_cos(u[DELTA], self.trig)
         t = (self.l_r / (self.l_f + self.l_r)) * sin_d / cos_d
         cos_b = jax.lax.rsqrt(1.0 + t * t)
         sin_b = t * cos_b
-        s, c = self._sincos(x["theta"])
+        s, c = sin_cos(x["theta"], self.trig)
         v = x["v"]
         return {
             "x": v * (c * cos_b - s * sin_b),
