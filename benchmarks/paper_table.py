@@ -20,11 +20,14 @@ Examples::
     python benchmarks/paper_table.py --no-iocp --seeds 100 101 --workers 2
     python benchmarks/paper_table.py --full --ray auto  # the same episodes on a Ray cluster
     python benchmarks/paper_table.py --report-only --out runs/paper_table
+    python benchmarks/paper_table.py --planner local --out runs/paper_table_local
 
 Ablation flags add conditions to the main one (Table III and Fig. 7 are differences from
 it). The offline planner (default) needs no network; ``--planner openai`` sends the same
 prompt and BEV image to an OpenAI-compatible endpoint (``--record DIR`` keeps the
-exchanges), ``--planner replay --recording DIR`` replays them.
+exchanges), ``--planner replay --recording DIR`` replays them, and ``--planner local``
+runs a packaged language model on a local llama.cpp server, text only, on the seeds of
+``LOCAL_LLM_SEEDS`` by default (one episode at a time, the server on the other cores).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from benchmarks.experiment.conditions import (  # noqa: E402
     CONDITIONS,
     METHOD_NAMES,
     METHODS,
+    PLANNER_KINDS,
     Condition,
     PlannerChoice,
     episode_specs,
@@ -53,7 +57,12 @@ from benchmarks.experiment.runner import (  # noqa: E402
     load_rows,
     run_experiment,
 )
-from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP, SEEDS  # noqa: E402
+from benchmarks.experiment.seeds import (  # noqa: E402
+    LOCAL_LLM_SEEDS,
+    QUICK_SEEDS,
+    RECKLESSNESS_SWEEP,
+    SEEDS,
+)
 
 #: ``--quick``: control steps per episode and default workers.
 QUICK_STEPS = 200
@@ -123,8 +132,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     what.add_argument("--samples", type=int, default=1024, help="MPPI samples K (1024)")
 
     plan = p.add_argument_group("planner")
-    plan.add_argument("--planner", choices=("offline", "openai", "replay"), default="offline")
-    plan.add_argument("--model", default="gpt-4o")
+    plan.add_argument("--planner", choices=PLANNER_KINDS, default="offline")
+    plan.add_argument(
+        "--model",
+        default=None,
+        help="model name (default: gpt-4o for openai and replay, smollm2 for local)",
+    )
+    plan.add_argument("--gguf", default=None, help="local: a .gguf file instead of the package's")
+    plan.add_argument(
+        "--llm-threads", type=int, default=None, help="local: server threads (default: its cores)"
+    )
+    plan.add_argument("--llm-ctx", type=int, default=4096, help="local: context size [tokens]")
     plan.add_argument("--base-url", default="https://api.openai.com/v1")
     plan.add_argument(
         "--api-key-env",
@@ -136,7 +154,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--record",
         default=None,
         metavar="DIR",
-        help="openai: record each episode's exchanges to DIR/<episode>.jsonl",
+        help="openai, local: record each episode's exchanges to DIR/<episode>.jsonl",
     )
     plan.add_argument(
         "--recording",
@@ -182,7 +200,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
+        "--log-level", default="warning", choices=("debug", "info", "warning", "error")
+    )
+    run.add_argument(
         "--report-only", action="store_true", help="only rebuild the report from the JSONL"
+    )
+    run.add_argument(
+        "--compare",
+        nargs="+",
+        default=(),
+        metavar="DIR",
+        help="show the main condition of these earlier runs (their episodes.jsonl) on the "
+        "same seeds next to this run's, e.g. the offline emulation's",
     )
     args = p.parse_args(argv)
     if args.full:
@@ -195,6 +224,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--recklessness-sweep needs the offline planner")
     if args.planner == "replay" and not args.recording:
         p.error("--planner replay needs --recording DIR")
+    if args.model is None:
+        args.model = "smollm2" if args.planner == "local" else "gpt-4o"
+    if args.planner == "local":
+        args.no_vision = True  # no packaged model sees images
     for r in args.recklessness_sweep or ():
         if not 0.0 <= r <= 1.0:
             p.error(f"recklessness {r} is not in [0, 1]")
@@ -224,6 +257,9 @@ def _planner_choice(args: argparse.Namespace) -> PlannerChoice:
         vision=not args.no_vision,
         record_dir=str(Path(args.record).resolve()) if args.record else None,
         recording_dir=str(Path(args.recording).resolve()) if args.recording else None,
+        gguf=str(Path(args.gguf).resolve()) if args.gguf else None,
+        llm_threads=args.llm_threads,
+        llm_ctx=args.llm_ctx,
     )
 
 
@@ -239,6 +275,11 @@ def _planner_description(choice: PlannerChoice) -> str:
     vision = "image + text" if choice.vision else "text only"
     if choice.kind == "openai":
         return f"`{choice.model}` at {choice.base_url} ({vision})"
+    if choice.kind == "local":
+        return (
+            f"`{choice.model}` on a local llama.cpp server ({vision}; the simulator waits "
+            "for every decision, as in the paper)"
+        )
     return f"a replay of `{choice.model}` recordings ({vision})"
 
 
@@ -251,9 +292,15 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.experiment.report import write_report
 
     args = parse_args(argv)
-    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else SEEDS)
+    from mpcbuilder.envs.console import configure_logging
+
+    configure_logging(args.log_level)
+    default_seeds = LOCAL_LLM_SEEDS if args.planner == "local" else SEEDS
+    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else default_seeds)
     steps = args.steps if args.steps is not None else (QUICK_STEPS if args.quick else None)
     workers = args.workers if args.workers is not None else (QUICK_WORKERS if args.quick else None)
+    if args.planner == "local" and workers is None:
+        workers = 1  # one episode at a time: the model server takes the other cores
     out = Path(args.out or ("runs/paper_table_quick" if args.quick else "runs/paper_table"))
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "episodes.jsonl"
@@ -312,11 +359,30 @@ def main(argv: list[str] | None = None) -> int:
         "max_steps": steps,
         "planner": _planner_description(choice),
         "num_samples": args.samples,
+        "compare": _comparisons(args.compare, steps),
     }
     report = write_report(out, specs, rows, conditions, meta)
     print(f"report: {report} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     _print_headline(specs, rows)
     return 1 if failed else 0
+
+
+def _comparisons(dirs, steps) -> dict[str, dict[str, list[dict]]]:
+    """Other runs' main-condition rows with this run's episode length: label -> method
+    -> rows (``--compare``)."""
+    from benchmarks.experiment.planner_report import planner_label
+
+    out: dict[str, dict[str, list[dict]]] = {}
+    for d in dirs:
+        path = Path(d) / "episodes.jsonl"
+        if not path.is_file():
+            sys.exit(f"--compare {d}: no episodes.jsonl there")
+        for row in load_rows(path).values():
+            if row.get("condition") != "main" or row.get("max_steps") != steps:
+                continue
+            label = f"{planner_label(row['planner'])}, `{d}`"
+            out.setdefault(label, {}).setdefault(row["method"], []).append(row)
+    return out
 
 
 def _print_headline(specs, rows) -> None:

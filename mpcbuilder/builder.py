@@ -219,15 +219,23 @@ class MPCBuilder:
         return self.compilations - before
 
     # ----- commands --------------------------------------------------------------------
+    def continues(self, command: Command, obs: Observation) -> bool:
+        """Whether ``command`` repeats the lane change in progress: :meth:`request` then
+        continues it ("keep changing lanes") instead of starting one more lane change."""
+        self._require_reset()
+        current = self._task
+        in_progress = current.is_lane_change and not self._reached(current, obs)
+        return command is current.command and in_progress
+
     def request(self, command: Command, obs: Observation) -> None:
         """A new command from the planner (resolved against the committed lane)."""
         self._require_reset()
-        self._last_command = command
         current = self._task
-        lane_change_in_progress = current.is_lane_change and not self._reached(current, obs)
-        if command is current.command and lane_change_in_progress:
+        if self.continues(command, obs):
+            self._last_command = command
             self._retarget(current)  # "keep changing lanes": continue, not one more lane
             return
+        self._last_command = command
         try:
             task = resolve(command, current.lane, obs.n_lanes)
         except TaskRefused as err:
@@ -357,13 +365,18 @@ class MPCBuilder:
 
         Beyond the paper, whose switcher only guards the moment of switching: without
         this, the iOCP of the lane change with itself holds the car on the lane line while
-        the target lane's traffic passes alongside. The switch back is checked like any
-        other; the planner is told the command was rejected, and may ask again.
+        the target lane's traffic passes alongside. The switch back is committed at once,
+        not checked by the switcher: Algorithm 2 falls back on the previous OCP, and here
+        that is the lane change that has just turned infeasible. Run as the iOCP's
+        ``O_prev``, its cost kept steering into the closing gap: with a LANE_LEFT from
+        lane 2 (seed 101, K = 256) the car crossed into the target lane behind a slower
+        leader, 22 degrees off the road's heading, and crashed 1.8 s later. The planner
+        is told the command was rejected, and may ask again.
         """
         task = self._task
         self.stats.aborted += 1
         self._feedback = Feedback(task.command, SwitchStatus.REJECTED, 0, violation)
-        self._target = Task.keep(task.origin)
+        self._task = self._target = Task.keep(task.origin)
         self._n_iocp = self._request_iocp = 0
 
     @staticmethod

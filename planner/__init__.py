@@ -1,14 +1,23 @@
 """Task planners for MPC Builder: the LVLM planner and its client, prompt and recordings.
 
 ``make_planner("openai", base_url=..., model=...)`` talks to any OpenAI-compatible vision
-model; ``make_planner("replay", recording=FILE)`` replays a recorded run offline.
+model; ``make_planner("local")`` runs a packaged language model on a local llama.cpp
+server (:mod:`planner.local`); ``make_planner("replay", recording=FILE)`` replays a
+recorded run offline.
 Importing this package does not need httpx; sending a request does (the ``llm`` extra).
 """
 
 from planner.accounting import EpisodeStats
 from planner.asynchronous import AsyncPlanner
 from planner.base import Decision, Planner
-from planner.client import ChatBackend, ChatClient, ChatError, ChatResult, ReplayMissError
+from planner.client import (
+    Attempt,
+    ChatBackend,
+    ChatClient,
+    ChatError,
+    ChatResult,
+    ReplayMissError,
+)
 from planner.factory import make_planner, planner_kinds, register_planner
 from planner.lvlm import LVLMPlanner
 from planner.parse import Reply, ReplyError, StructuredOutput, parse_reply, response_format
@@ -20,6 +29,7 @@ __all__ = [
     "D_SAFE",
     "PAPER_INSTRUCTION",
     "AsyncPlanner",
+    "Attempt",
     "ChatBackend",
     "ChatClient",
     "ChatError",

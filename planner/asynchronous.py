@@ -72,8 +72,12 @@ class AsyncPlanner:
         return self._future is not None and not self._future.done()
 
     def close(self) -> None:
-        """Stop the worker (after the decision in flight, bounded by its deadline)."""
+        """Stop the worker (after the decision in flight, bounded by its deadline), then
+        close the wrapped planner when it has ``close`` (a connection, a local server)."""
         self._pool.shutdown(wait=True, cancel_futures=True)
+        close = getattr(self.planner, "close", None)
+        if close is not None:
+            close()
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until the decision in flight has arrived; True if none is pending then."""

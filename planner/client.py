@@ -1,9 +1,19 @@
 """An OpenAI-compatible chat-completions client over httpx (OpenAI, vLLM, Ollama, llama.cpp).
 
-``POST {base_url}/chat/completions`` with retries (exponential backoff with jitter on 429,
-5xx and connection errors, honouring ``Retry-After``) inside a hard per-decision deadline:
-the whole exchange, retries and waits included, runs under :func:`asyncio.timeout`, which
-cancels a stalled read instead of waiting for a socket timeout to fire.
+``POST {base_url}/chat/completions`` with retries (exponential backoff with jitter on 408,
+409, 429, 5xx and connection errors, honouring ``Retry-After``) inside a hard per-decision
+deadline: the whole exchange, retries and waits included, runs under :func:`asyncio.timeout`,
+which cancels a stalled read instead of waiting for a socket timeout to fire.
+
+Each :class:`ChatClient` keeps one ``httpx.AsyncClient`` on a private event loop in a daemon
+thread, so consecutive decisions reuse one kept-alive connection (no TCP and TLS handshake
+per decision), from synchronous code, from inside a running loop (a notebook) and from
+several threads alike. :meth:`ChatClient.close` releases them.
+
+The client adapts to what a server rejects, once, and keeps the change: ``response_format``
+(dropped), ``max_tokens`` versus ``max_completion_tokens`` and a non-default ``temperature``
+(OpenAI's reasoning models). A request the server says it does not support (a text-only
+model sent an image) is not retried: it fails at once with kind ``"unsupported"``.
 
 The API key is read from an environment variable whose *name* is configurable. It goes
 into the ``Authorization`` header and nowhere else: it is not in ``repr``, logs, errors
@@ -17,17 +27,77 @@ import concurrent.futures
 import dataclasses
 import email.utils
 import importlib.util
+import itertools
+import json
 import logging
 import os
 import random
+import re
 import ssl
+import threading
 import time
-from collections.abc import Mapping, Sequence
-from typing import Any, Protocol, runtime_checkable
+import weakref
+from collections.abc import Coroutine, Mapping, Sequence
+from typing import Any, Literal, Protocol, runtime_checkable
 
 log = logging.getLogger(__name__)
 
 Messages = Sequence[Mapping[str, Any]]
+TokenLimitParam = Literal["max_tokens", "max_completion_tokens"]
+
+#: What an :class:`Attempt` keeps of a server's reply [characters].
+ATTEMPT_TEXT_CHARS = 4000
+# Longer than httpx's 5 s default: decisions come seconds apart, and a server that closed
+# the connection meanwhile is detected before reuse (httpcore checks the socket).
+_KEEPALIVE_S = 30.0
+# complete() waits this long past the deadline for the loop thread before giving up on it.
+_GRACE_S = 5.0
+# A 4xx/5xx body that says the request itself cannot be served: retrying cannot help.
+_UNSUPPORTED = re.compile(
+    r"not supported|unsupported|does not support|doesn't support|not implemented"
+    r"|is not a multi-?modal model",  # vLLM's answer to an image for a text model
+    re.IGNORECASE,
+)
+_FORMAT_WORDS = re.compile(r"response_format|json|schema|format|grammar|structured", re.I)
+_TOKEN_PARAMS: tuple[TokenLimitParam, TokenLimitParam] = ("max_tokens", "max_completion_tokens")
+_thread_ids = itertools.count(1)
+
+
+@dataclasses.dataclass(frozen=True)
+class Attempt:
+    """One HTTP attempt of a chat request, kept for the recording.
+
+    Attributes:
+      status: the HTTP status, None when no response came (timeout, connection error).
+      error: None for the attempt that answered; else its fault: ``"http"``,
+        ``"timeout"``, ``"connection"``, ``"malformed"``, ``"unsupported"``, or
+        ``"rejected"`` (the server refused a request field and the request was resent
+        adapted, see ``note``).
+      elapsed_s: wall-clock time of the attempt [s].
+      text: what came back (the body, or the transport error), the API key redacted, cut
+        to :data:`ATTEMPT_TEXT_CHARS`.
+      note: what the client did about it, if anything special.
+    """
+
+    status: int | None
+    error: str | None
+    elapsed_s: float
+    text: str = ""
+    note: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dict (for recordings)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Attempt:
+        """Inverse of :meth:`to_dict`; unknown keys are ignored."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def _clip(text: str, limit: int = ATTEMPT_TEXT_CHARS) -> str:
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
 
 
 class ChatError(Exception):
@@ -35,17 +105,29 @@ class ChatError(Exception):
 
     Attributes:
       kind: ``"timeout"`` (the deadline passed), ``"http"`` (an error status, after
-        retries where retryable), ``"connection"`` (after retries) or ``"malformed"``
-        (the response body is not a chat completion).
+        retries where retryable), ``"unsupported"`` (the server says it cannot serve
+        this request, e.g. an image to a text-only model; never retried),
+        ``"connection"`` (after retries) or ``"malformed"`` (the response body is not a
+        chat completion).
       retries: retries spent before giving up.
       status: the last HTTP status, if any.
+      attempts: the HTTP attempts made, oldest first (see :class:`Attempt`).
     """
 
-    def __init__(self, kind: str, message: str, *, retries: int = 0, status: int | None = None):
+    def __init__(
+        self,
+        kind: str,
+        message: str,
+        *,
+        retries: int = 0,
+        status: int | None = None,
+        attempts: Sequence[Attempt] = (),
+    ):
         super().__init__(message)
         self.kind = kind
         self.retries = retries
         self.status = status
+        self.attempts = tuple(attempts)
 
 
 class ReplayMissError(LookupError):
@@ -69,21 +151,29 @@ class ChatResult:
       content: the assistant message's text ("" when the server sent none).
       prompt_tokens: from the response's ``usage`` (0 if absent).
       completion_tokens: from the response's ``usage`` (0 if absent).
+      cached_tokens: prompt tokens the server's prompt cache served
+        (``usage.prompt_tokens_details.cached_tokens``, as OpenAI, vLLM and llama.cpp
+        report it; 0 if absent).
       retries: retries spent (0 when the first attempt answered).
       latency_s: wall-clock time of the exchange, retries included [s].
-      finish_reason: the choice's ``finish_reason``, if given.
+      finish_reason: the choice's ``finish_reason``, if given (``"length"``: cut off by
+        the token limit).
       response_format_used: whether the answering request carried ``response_format``.
       replayed: True when served from a recording.
+      attempts: the HTTP attempts, oldest first, the answering one last (see
+        :class:`Attempt`); empty when replaying a recording that has none.
     """
 
     content: str
     prompt_tokens: int = 0
     completion_tokens: int = 0
+    cached_tokens: int = 0
     retries: int = 0
     latency_s: float = 0.0
     finish_reason: str | None = None
     response_format_used: bool = False
     replayed: bool = False
+    attempts: tuple[Attempt, ...] = dataclasses.field(default=(), repr=False)
 
 
 @runtime_checkable
@@ -119,8 +209,16 @@ class _Secret:
         return "<secret>" if self._value else "<none>"
 
 
-def _retry_after(value: str | None) -> float | None:
-    """Seconds to wait from a ``Retry-After`` header (seconds or an HTTP date)."""
+def _retry_after(headers: Mapping[str, str]) -> float | None:
+    """Seconds to wait from ``Retry-After-Ms`` or ``Retry-After`` (seconds or an HTTP
+    date), as OpenAI's own client reads them."""
+    value = headers.get("retry-after-ms")
+    if value:
+        try:
+            return max(0.0, float(value) / 1000)
+        except ValueError:
+            pass
+    value = headers.get("retry-after")
     if not value:
         return None
     try:
@@ -134,28 +232,27 @@ def _retry_after(value: str | None) -> float | None:
     return max(0.0, when.timestamp() - time.time())
 
 
-def _run_on_new_loop(coro: Any) -> Any:
-    # Not asyncio.run: at exit it waits for the default executor, where a hung DNS lookup
-    # would outlive the deadline; loop.close() lets that thread go.
-    loop = asyncio.new_event_loop()
-    try:
-        return loop.run_until_complete(coro)
-    finally:
-        try:
-            loop.run_until_complete(loop.shutdown_asyncgens())
-        finally:
-            loop.close()
+def _should_retry(status: int, headers: Mapping[str, str]) -> bool:
+    """Whether an error status is worth another try (OpenAI's python client's rule)."""
+    hint = headers.get("x-should-retry")
+    if hint in ("true", "false"):
+        return hint == "true"
+    return status in (408, 409, 429) or status >= 500
 
 
-def _run(coro: Any) -> Any:
-    """Run a coroutine to completion from synchronous code, even inside a running loop
-    (a notebook): then it runs on a fresh loop in a helper thread."""
+def _error_fields(text: str) -> tuple[str, Any, Any]:
+    """The ``(message, param, code)`` of an OpenAI-style error body; the text as the
+    message when it is not one."""
     try:
-        asyncio.get_running_loop()
-    except RuntimeError:
-        return _run_on_new_loop(coro)
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        return pool.submit(_run_on_new_loop, coro).result()
+        data = json.loads(text)
+    except ValueError:
+        return text, None, None
+    error = data.get("error") if isinstance(data, dict) else None
+    if isinstance(error, dict):
+        return str(error.get("message") or text), error.get("param"), error.get("code")
+    if isinstance(error, str):
+        return error, None, None
+    return text, None, None
 
 
 def _snippet(text: str, limit: int = 200) -> str:
@@ -163,8 +260,86 @@ def _snippet(text: str, limit: int = 200) -> str:
     return " ".join(text.split())[:limit]
 
 
+class _Call:
+    """The state of one :meth:`ChatClient.complete` call, shared with the loop thread."""
+
+    def __init__(self, deadline: float) -> None:
+        self.start = time.monotonic()
+        self.deadline = deadline
+        self.retries = 0
+        self.attempts: list[Attempt] = []
+        self.in_flight: float | None = None  # start of the attempt awaiting its response
+
+    def remaining(self) -> float:
+        return self.deadline - (time.monotonic() - self.start)
+
+    def cut(self, kind: str = "timeout", note: str = "cut by the deadline") -> tuple[Attempt, ...]:
+        """The attempts so far, the one that was cut while awaiting its response included."""
+        if self.in_flight is not None:
+            elapsed = time.monotonic() - self.in_flight
+            self.attempts.append(Attempt(None, kind, elapsed, "", note))
+            self.in_flight = None
+        return tuple(self.attempts)
+
+
+class _Transport:
+    """A private event loop in a daemon thread, and one ``httpx.AsyncClient`` used on it.
+
+    Closing stops the loop; the thread then closes the httpx client, cancels what is still
+    running and closes the loop itself, so closing works from any thread, the loop's own
+    (a finalizer run by the garbage collector there) included.
+    """
+
+    def __init__(self, http: Any) -> None:
+        self.http = http
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(
+            target=self._serve, name=f"chat-client-{next(_thread_ids)}", daemon=True
+        )
+        self.thread.start()
+
+    def _serve(self) -> None:
+        loop = self.loop
+        asyncio.set_event_loop(loop)
+        try:
+            loop.run_forever()
+        finally:
+            try:
+                tasks = asyncio.all_tasks(loop)
+                for task in tasks:
+                    task.cancel()
+                loop.run_until_complete(asyncio.gather(*tasks, return_exceptions=True))
+                loop.run_until_complete(self.http.aclose())
+                loop.run_until_complete(loop.shutdown_asyncgens())
+            except Exception:  # pragma: no cover - best effort at shutdown
+                log.debug("closing the chat client's loop failed", exc_info=True)
+            finally:
+                # Not shutdown_default_executor: a hung DNS lookup there would block us;
+                # close() lets that thread go.
+                loop.close()
+
+    def submit(self, coro: Coroutine[Any, Any, Any]) -> concurrent.futures.Future[Any]:
+        try:
+            return asyncio.run_coroutine_threadsafe(coro, self.loop)
+        except RuntimeError:  # the loop is closed
+            coro.close()
+            raise
+
+    def close(self, timeout: float = 2.0) -> None:
+        try:
+            self.loop.call_soon_threadsafe(self.loop.stop)
+        except RuntimeError:  # already closed
+            return
+        if threading.current_thread() is not self.thread:
+            self.thread.join(timeout)
+
+
 class ChatClient:
     """Chat completions against any OpenAI-compatible server.
+
+    One kept-alive connection serves consecutive requests; :meth:`close` (or a ``with``
+    block) releases it and the client's loop thread, and a later request opens them
+    again. A client that is garbage-collected is closed too.
 
     Args:
       base_url: the API root, e.g. ``"https://api.openai.com/v1"`` or
@@ -172,11 +347,17 @@ class ChatClient:
       model: the model name sent with each request.
       api_key_env: name of the environment variable holding the API key; when it is
         unset or empty no ``Authorization`` header is sent (local servers).
-      temperature: sampling temperature.
+      temperature: sampling temperature; None sends none (the server's default). A
+        server that accepts only its default (OpenAI's reasoning models) gets none from
+        then on.
       max_tokens: completion token limit.
+      token_limit_param: the field that carries ``max_tokens``: ``"max_tokens"`` or
+        ``"max_completion_tokens"`` (OpenAI's reasoning models); switched once when the
+        server asks for the other.
       timeout_s: limit for one HTTP attempt [s].
       deadline_s: default limit for a whole :meth:`complete` call, retries included [s].
-      max_retries: retries after the first attempt on 429, 5xx and connection errors.
+      max_retries: retries after the first attempt on 408, 409, 429, 5xx and connection
+        errors.
       backoff_s: first backoff delay; it doubles per retry, with jitter [s].
       backoff_max_s: cap on one backoff delay [s].
       extra_body: more request fields (``seed``, ``top_p``, ...), part of :attr:`params`.
@@ -189,6 +370,9 @@ class ChatClient:
       >>> client = ChatClient("http://127.0.0.1:8000/v1", "llava", api_key_env="NO_SUCH_VAR")
       >>> client.params["model"], client.url
       ('llava', 'http://127.0.0.1:8000/v1/chat/completions')
+      >>> ChatClient("http://h/v1", "o3", api_key_env="NO_SUCH_VAR", temperature=None,
+      ...            token_limit_param="max_completion_tokens").params
+      {'model': 'o3', 'max_completion_tokens': 1024}
     """
 
     def __init__(
@@ -197,8 +381,9 @@ class ChatClient:
         model: str,
         *,
         api_key_env: str = "OPENAI_API_KEY",
-        temperature: float = 0.0,
+        temperature: float | None = 0.0,
         max_tokens: int = 1024,
+        token_limit_param: TokenLimitParam = "max_tokens",
         timeout_s: float = 20.0,
         deadline_s: float = 30.0,
         max_retries: int = 3,
@@ -212,12 +397,15 @@ class ChatClient:
     ) -> None:
         if importlib.util.find_spec("httpx") is None:  # pragma: no cover - install-dependent
             raise ImportError("the LVLM client needs httpx: pip install 'mpcbuilder[llm]'")
+        if token_limit_param not in _TOKEN_PARAMS:
+            raise ValueError(f"token_limit_param must be one of {_TOKEN_PARAMS}")
         self.url = base_url.rstrip("/") + "/chat/completions"
         self.model = model
         self.api_key_env = api_key_env
         self._key = _Secret(os.environ.get(api_key_env, ""))
-        self.temperature = float(temperature)
+        self.temperature = None if temperature is None else float(temperature)
         self.max_tokens = int(max_tokens)
+        self.token_limit_param: TokenLimitParam = token_limit_param
         self.timeout_s = float(timeout_s)
         self.deadline_s = float(deadline_s)
         self.max_retries = int(max_retries)
@@ -231,19 +419,28 @@ class ChatClient:
         self._rng = rng or random.Random()
         #: Set to False once the server rejects ``response_format``; later requests omit it.
         self.response_format_supported = True
+        self._lock = threading.Lock()
+        self._transport: _Transport | None = None
+        self._finalizer: weakref.finalize | None = None
+        self._warned: set[str] = set()
 
     def __repr__(self) -> str:
         return f"ChatClient(url={self.url!r}, model={self.model!r}, api_key={self._key!r})"
 
+    def __enter__(self) -> ChatClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     @property
     def params(self) -> dict[str, Any]:
-        """Model and sampling parameters sent with every request."""
-        return {
-            "model": self.model,
-            "temperature": self.temperature,
-            "max_tokens": self.max_tokens,
-            **self.extra_body,
-        }
+        """Model and sampling parameters, as the next request sends them."""
+        params: dict[str, Any] = {"model": self.model}
+        if self.temperature is not None:
+            params["temperature"] = self.temperature
+        params[self.token_limit_param] = self.max_tokens
+        return {**params, **self.extra_body}
 
     def redact(self, text: str) -> str:
         """``text`` with the API key, should it occur, replaced by ``***``."""
@@ -261,6 +458,32 @@ class ChatClient:
         delay = min(self.backoff_max_s, self.backoff_s * 2**retry)
         return delay / 2 + self._rng.uniform(0, delay / 2)
 
+    def close(self) -> None:
+        """Close the connection and stop the client's loop thread; idempotent. A request
+        in flight on another thread fails with a ``"connection"`` :class:`ChatError`."""
+        with self._lock:
+            finalizer, self._finalizer, self._transport = self._finalizer, None, None
+        if finalizer is not None:
+            finalizer()
+
+    def _open(self) -> _Transport:
+        """The transport, started on first use (call with the lock held)."""
+        if self._transport is None:
+            import httpx
+
+            if self._ssl is None:  # built once: it costs more than the rest of a local request
+                self._ssl = httpx.create_ssl_context(verify=self._verify, trust_env=self.trust_env)
+            http = httpx.AsyncClient(
+                headers=self._headers(),
+                verify=self._ssl,
+                trust_env=self.trust_env,
+                limits=httpx.Limits(keepalive_expiry=_KEEPALIVE_S),
+            )
+            self._transport = _Transport(http)
+            # Holds the transport, not the client, so that the client can be collected.
+            self._finalizer = weakref.finalize(self, self._transport.close)
+        return self._transport
+
     def complete(
         self,
         messages: Messages,
@@ -269,6 +492,9 @@ class ChatClient:
         deadline_s: float | None = None,
     ) -> ChatResult:
         """Send one chat request; retry transient failures until the deadline.
+
+        Safe to call from several threads at once, and from inside a running event loop
+        (it blocks that loop's thread until the answer, as any synchronous call does).
 
         Args:
           messages: chat-completions ``messages``.
@@ -283,123 +509,241 @@ class ChatClient:
         Raises:
           ChatError: on timeout, a non-retryable status, or when retries run out.
         """
-        deadline = self.deadline_s if deadline_s is None else float(deadline_s)
-        state = {"retries": 0}
-        start = time.monotonic()
+        call = _Call(self.deadline_s if deadline_s is None else float(deadline_s))
+        with self._lock:  # so that close() cannot stop the loop between open and submit
+            transport = self._open()
+            if threading.current_thread() is transport.thread:
+                raise RuntimeError("ChatClient.complete() called on the client's own loop")
+            future = transport.submit(
+                self._bounded(messages, response_format, call, transport.http)
+            )
+        try:
+            return future.result(timeout=max(0.0, call.remaining()) + _GRACE_S)
+        except concurrent.futures.TimeoutError:  # the loop thread is stuck: give up on it
+            future.cancel()
+            raise ChatError(
+                "timeout",
+                f"no answer within the {call.deadline:g} s deadline (the client's loop is stuck)",
+                retries=call.retries,
+                attempts=tuple(call.attempts),
+            ) from None
+        except concurrent.futures.CancelledError:  # close() cancelled it; the loop is done
+            raise ChatError(
+                "connection",
+                "the client was closed during the request",
+                retries=call.retries,
+                attempts=call.cut("connection", "cut by close()"),
+            ) from None
+        except BaseException:  # KeyboardInterrupt: do not leave the request running
+            future.cancel()
+            raise
 
-        async def bounded() -> ChatResult:
-            try:
-                async with asyncio.timeout(deadline):
-                    return await self._exchange(messages, response_format, state, start, deadline)
-            except TimeoutError:
-                raise ChatError(
-                    "timeout",
-                    f"no answer within the {deadline:g} s deadline",
-                    retries=state["retries"],
-                ) from None
+    async def _bounded(
+        self,
+        messages: Messages,
+        response_format: Mapping[str, Any] | None,
+        call: _Call,
+        http: Any,
+    ) -> ChatResult:
+        try:
+            async with asyncio.timeout(max(0.0, call.remaining())):
+                return await self._exchange(messages, response_format, call, http)
+        except TimeoutError:
+            raise ChatError(
+                "timeout",
+                f"no answer within the {call.deadline:g} s deadline",
+                retries=call.retries,
+                attempts=call.cut(),
+            ) from None
 
-        return _run(bounded())
+    def _warn_once(self, what: str, message: str, *args: Any) -> None:
+        if what not in self._warned:
+            self._warned.add(what)
+            log.warning(message, *args)
+
+    def _adapt(self, status: int, text: str, send_format: bool, adapted: set[str]) -> str | None:
+        """Adapt the request to a 400/422 that rejects one of its fields; what was done,
+        or None. Each adaptation happens at most once per call, so that contradicting
+        advice cannot loop."""
+        if status not in (400, 422):
+            return None
+        message, param, code = _error_fields(text)
+        sent = self.token_limit_param
+        other = _TOKEN_PARAMS[1 - _TOKEN_PARAMS.index(sent)]
+
+        def rejects(field: str) -> bool:
+            # OpenAI names the field; others only write it ("... Use 'max_tokens' instead"
+            # names the one wanted, not the one rejected).
+            if param:
+                return param == field
+            return field in message and not re.search(rf"use\W+{field}", message, re.I)
+
+        if (
+            "tokens" not in adapted
+            and rejects(sent)
+            and (other in message or _UNSUPPORTED.search(message))
+        ):
+            adapted.add("tokens")
+            self.token_limit_param = other
+            self._warn_once(
+                "tokens", "%s rejects %s; sending %s from now on", self.url, sent, other
+            )
+            return f"resent with {other}"
+        if (
+            "temperature" not in adapted
+            and self.temperature is not None
+            and rejects("temperature")
+            and (code == "unsupported_value" or _UNSUPPORTED.search(message))
+        ):
+            adapted.add("temperature")
+            self.temperature = None
+            self._warn_once(
+                "temperature", "%s takes only its default temperature; sending none", self.url
+            )
+            return "resent without temperature"
+        if (
+            send_format
+            and "response_format" not in adapted
+            and not (_UNSUPPORTED.search(message) and not _FORMAT_WORDS.search(message))
+        ):
+            # Servers without structured output reject the field: resend at once without
+            # it (not a retry), and keep it off if that works. Not when the body says that
+            # something else is unsupported (an image to a text model).
+            adapted.add("response_format")
+            log.info("HTTP %d with response_format; resending without it", status)
+            return "resent without response_format"
+        return None
 
     async def _exchange(
         self,
         messages: Messages,
         response_format: Mapping[str, Any] | None,
-        state: dict[str, int],
-        start: float,
-        deadline: float,
+        call: _Call,
+        http: Any,
     ) -> ChatResult:
         import httpx
 
-        body: dict[str, Any] = {"messages": list(messages), **self.params}
-        send_format = response_format is not None and self.response_format_supported
-        dropped_format = False
-        if self._ssl is None:  # built once: it costs more than the rest of a local request
-            self._ssl = httpx.create_ssl_context(verify=self._verify, trust_env=self.trust_env)
-        async with httpx.AsyncClient(
-            headers=self._headers(), verify=self._ssl, trust_env=self.trust_env
-        ) as http:
-            while True:
-                payload = dict(body, response_format=response_format) if send_format else body
-                remaining = deadline - (time.monotonic() - start)
-                timeout = httpx.Timeout(max(1e-3, min(self.timeout_s, remaining)))
-                wait, status = None, None
-                try:
-                    response = await http.post(self.url, json=payload, timeout=timeout)
-                except httpx.TimeoutException as err:
-                    kind, problem = "timeout", f"attempt timed out ({type(err).__name__})"
-                except httpx.TransportError as err:
-                    kind, problem = "connection", f"{type(err).__name__}: {err}"
-                else:
-                    status = response.status_code
-                    if status < 400:
-                        if dropped_format:
-                            self.response_format_supported = False
-                            log.warning(
-                                "%s does not take response_format; prompt-only JSON from now on",
-                                self.url,
-                            )
-                        return self._result(response, state["retries"], start, send_format)
-                    detail = _snippet(self.redact(response.text))
-                    if send_format and status in (400, 422):
-                        # Servers without structured output reject the field: resend at
-                        # once without it (not a retry), and keep it off if that works.
-                        log.info("HTTP %d with response_format; resending without it", status)
-                        send_format, dropped_format = False, True
-                        continue
-                    if status != 429 and status < 500:
-                        raise ChatError(
-                            "http",
-                            f"HTTP {status}: {detail}",
-                            retries=state["retries"],
-                            status=status,
+        adapted: set[str] = set()
+        while True:
+            send_format = (
+                response_format is not None
+                and self.response_format_supported
+                and "response_format" not in adapted
+            )
+            # Built per attempt: an adaptation changes the parameters.
+            payload: dict[str, Any] = {"messages": list(messages), **self.params}
+            if send_format:
+                payload["response_format"] = response_format
+            timeout = httpx.Timeout(max(1e-3, min(self.timeout_s, call.remaining())))
+            wait, status = None, None
+            began = call.in_flight = time.monotonic()
+            try:
+                response = await http.post(self.url, json=payload, timeout=timeout)
+            except httpx.TimeoutException as err:
+                kind, problem = "timeout", f"attempt timed out ({type(err).__name__})"
+                seen = type(err).__name__
+            except httpx.TransportError as err:
+                kind = "connection"
+                problem = seen = self.redact(f"{type(err).__name__}: {err}")
+            else:
+                status = response.status_code
+                seen = self.redact(response.text)
+            call.in_flight = None
+            elapsed = time.monotonic() - began
+            if status is not None:
+                if status < 400:
+                    result = self._result(response, seen, call, elapsed, send_format)
+                    if response_format is not None and "response_format" in adapted:
+                        self.response_format_supported = False
+                        log.warning(
+                            "%s does not take response_format; prompt-only JSON from now on",
+                            self.url,
                         )
-                    kind, problem = "http", f"HTTP {status}: {detail}"
-                    wait = _retry_after(response.headers.get("retry-after"))
-                problem = self.redact(problem)
-                retries = state["retries"]
-                if retries >= self.max_retries:
+                    return result
+                note = self._adapt(status, seen, send_format, adapted)
+                if note is not None:
+                    call.attempts.append(Attempt(status, "rejected", elapsed, _clip(seen), note))
+                    continue
+                detail = _snippet(seen)
+                message = _error_fields(seen)[0]
+                if status not in (408, 429) and _UNSUPPORTED.search(message):
+                    call.attempts.append(Attempt(status, "unsupported", elapsed, _clip(seen)))
                     raise ChatError(
-                        kind, f"{problem} (after {retries} retries)", retries=retries, status=status
-                    )
-                delay = self.backoff(retries) if wait is None else max(wait, self.backoff(retries))
-                if delay >= deadline - (time.monotonic() - start):
-                    raise ChatError(
-                        "timeout",
-                        f"{problem}; the next try in {delay:.2f} s would pass the "
-                        f"{deadline:g} s deadline",
-                        retries=retries,
+                        "unsupported",
+                        f"HTTP {status}: {detail}",
+                        retries=call.retries,
                         status=status,
+                        attempts=call.attempts,
                     )
-                log.info(
-                    "chat request failed (%s); retry %d in %.2f s", problem, retries + 1, delay
+                call.attempts.append(Attempt(status, "http", elapsed, _clip(seen)))
+                if not _should_retry(status, response.headers):
+                    raise ChatError(
+                        "http",
+                        f"HTTP {status}: {detail}",
+                        retries=call.retries,
+                        status=status,
+                        attempts=call.attempts,
+                    )
+                kind, problem = "http", f"HTTP {status}: {detail}"
+                wait = _retry_after(response.headers)
+            else:
+                call.attempts.append(Attempt(None, kind, elapsed, _clip(seen)))
+            retries = call.retries
+            if retries >= self.max_retries:
+                raise ChatError(
+                    kind,
+                    f"{problem} (after {retries} retries)",
+                    retries=retries,
+                    status=status,
+                    attempts=call.attempts,
                 )
-                await asyncio.sleep(delay)
-                state["retries"] += 1
+            delay = self.backoff(retries) if wait is None else max(wait, self.backoff(retries))
+            if delay >= call.remaining():
+                raise ChatError(
+                    "timeout",
+                    f"{problem}; the next try in {delay:.2f} s would pass the "
+                    f"{call.deadline:g} s deadline",
+                    retries=retries,
+                    status=status,
+                    attempts=call.attempts,
+                )
+            log.info("chat request failed (%s); retry %d in %.2f s", problem, retries + 1, delay)
+            await asyncio.sleep(delay)
+            call.retries += 1
 
-    def _result(self, response: Any, retries: int, start: float, used_format: bool) -> ChatResult:
+    def _result(
+        self, response: Any, text: str, call: _Call, elapsed: float, used_format: bool
+    ) -> ChatResult:
         try:
             data = response.json()
             choice = data["choices"][0]
             message = choice.get("message") or {}
         except (ValueError, KeyError, IndexError, TypeError, AttributeError):
+            call.attempts.append(Attempt(response.status_code, "malformed", elapsed, _clip(text)))
             raise ChatError(
                 "malformed",
-                f"response body is not a chat completion: {_snippet(self.redact(response.text))!r}",
-                retries=retries,
+                f"response body is not a chat completion: {_snippet(text)!r}",
+                retries=call.retries,
                 status=response.status_code,
+                attempts=call.attempts,
             ) from None
+        call.attempts.append(Attempt(response.status_code, None, elapsed, _clip(text)))
         content = message.get("content")
         if isinstance(content, list):  # some servers send content parts
             content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
         if not isinstance(content, str):
             content = ""
         usage = data.get("usage") if isinstance(data.get("usage"), dict) else {}
+        details = usage.get("prompt_tokens_details")
+        cached = details.get("cached_tokens") if isinstance(details, dict) else None
         return ChatResult(
             content=self.redact(content),
             prompt_tokens=int(usage.get("prompt_tokens") or 0),
             completion_tokens=int(usage.get("completion_tokens") or 0),
-            retries=retries,
-            latency_s=time.monotonic() - start,
+            cached_tokens=int(cached) if isinstance(cached, int | float) else 0,
+            retries=call.retries,
+            latency_s=time.monotonic() - call.start,
             finish_reason=choice.get("finish_reason"),
             response_format_used=used_format,
+            attempts=tuple(call.attempts),
         )

@@ -1,8 +1,11 @@
 """Planners by name, for the demo and experiment command lines.
 
-``make_planner("openai", base_url=..., model=...)`` and
-``make_planner("replay", recording=FILE)`` are built in, and ``make_planner("offline")``
-builds the offline emulation; other planners join with :func:`register_planner`.
+Built in: ``make_planner("openai", base_url=..., model=...)`` (any OpenAI-compatible
+endpoint), ``make_planner("local")`` (a packaged model on a local llama.cpp server, see
+:mod:`planner.local`), ``make_planner("replay", recording=FILE)`` and
+``make_planner("offline")`` (the rule-based emulation). Other planners join with
+:func:`register_planner`. A planner that holds resources (a connection, a server
+process) has ``close()`` and is a context manager.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from typing import Any
 
 from planner.asynchronous import AsyncPlanner
 from planner.base import Planner
-from planner.client import ChatClient
+from planner.client import ChatBackend, ChatClient
 from planner.lvlm import LVLMPlanner
 from planner.parse import StructuredOutput
 from planner.prompt import PromptBuilder
@@ -42,9 +45,10 @@ def make_planner(kind: str, **kwargs: Any) -> Planner:
     """Build a planner by kind.
 
     Args:
-      kind: ``"openai"``, ``"replay"``, ``"offline"``, or one added by
+      kind: ``"openai"``, ``"local"``, ``"replay"``, ``"offline"``, or one added by
         :func:`register_planner`.
-      **kwargs: the kind's options (see :func:`openai_planner`, :func:`replay_planner`).
+      **kwargs: the kind's options (see :func:`openai_planner`,
+        :func:`planner.local.local_planner`, :func:`replay_planner`).
 
     Raises:
       ValueError: for an unknown kind.
@@ -66,13 +70,40 @@ def _wrap(planner: LVLMPlanner, asynchronous: bool) -> Planner:
     return AsyncPlanner(planner) if asynchronous else planner
 
 
+def build_lvlm_planner(
+    backend: ChatBackend,
+    *,
+    record: str | Path | None = None,
+    store_images: bool = False,
+    structured_output: StructuredOutput = "json_schema",
+    memory_size: int = 3,
+    deadline_s: float | None = None,
+    asynchronous: bool = False,
+    **prompt_options: Any,
+) -> Planner:
+    """An :class:`planner.lvlm.LVLMPlanner` on ``backend``, recorded to ``record`` when
+    given, in a background thread when ``asynchronous`` (the part every LVLM kind
+    shares)."""
+    if record is not None:
+        backend = RecordingClient(backend, record, store_images=store_images)
+    planner = LVLMPlanner(
+        backend,
+        prompt=PromptBuilder(**prompt_options),
+        structured_output=structured_output,
+        memory_size=memory_size,
+        deadline_s=deadline_s,
+    )
+    return _wrap(planner, asynchronous)
+
+
 def openai_planner(
     *,
     base_url: str = "https://api.openai.com/v1",
     model: str = "gpt-4o",
     api_key_env: str = "OPENAI_API_KEY",
-    temperature: float = 0.0,
+    temperature: float | None = 0.0,
     max_tokens: int = 1024,
+    token_limit_param: str = "max_tokens",
     timeout_s: float = 20.0,
     deadline_s: float = 30.0,
     max_retries: int = 3,
@@ -89,7 +120,8 @@ def openai_planner(
     """An LVLM planner on an OpenAI-compatible server.
 
     Args:
-      base_url, model, api_key_env, temperature, max_tokens, timeout_s, deadline_s,
+      base_url, model, api_key_env, temperature, max_tokens, token_limit_param,
+        timeout_s, deadline_s,
         max_retries, extra_body, trust_env, verify: see :class:`planner.client.ChatClient`.
       record: append every exchange to this JSONL file (see :mod:`planner.recording`).
       store_images: keep full images in the recording.
@@ -104,6 +136,7 @@ def openai_planner(
         api_key_env=api_key_env,
         temperature=temperature,
         max_tokens=max_tokens,
+        token_limit_param=token_limit_param,
         timeout_s=timeout_s,
         deadline_s=deadline_s,
         max_retries=max_retries,
@@ -111,17 +144,16 @@ def openai_planner(
         trust_env=trust_env,
         verify=verify,
     )
-    backend = (
-        client if record is None else RecordingClient(client, record, store_images=store_images)
-    )
-    planner = LVLMPlanner(
-        backend,
-        prompt=PromptBuilder(**prompt_options),
+    return build_lvlm_planner(
+        client,
+        record=record,
+        store_images=store_images,
         structured_output=structured_output,
         memory_size=memory_size,
         deadline_s=deadline_s,
+        asynchronous=asynchronous,
+        **prompt_options,
     )
-    return _wrap(planner, asynchronous)
 
 
 def replay_planner(
@@ -153,6 +185,15 @@ def offline_planner(**kwargs: Any) -> Planner:
     return HurriedDriverPlanner(**kwargs)
 
 
+def local_planner(**kwargs: Any) -> Planner:
+    """A packaged model on a local llama.cpp server: :func:`planner.local.local_planner`
+    (imported only when asked for)."""
+    from planner.local import local_planner as build
+
+    return build(**kwargs)
+
+
 register_planner("offline", offline_planner)
+register_planner("local", local_planner)
 register_planner("openai", openai_planner)
 register_planner("replay", replay_planner)

@@ -19,6 +19,11 @@ from mpcbuilder.commands import MPC_COMMANDS, Command
 
 #: ``response_format`` modes: a strict JSON schema, any JSON object, or none (prompt only).
 StructuredOutput = Literal["json_schema", "json_object"] | None
+#: How :func:`parse_reply` read the command: a JSON object, a ``"command": "X"`` field of
+#: broken JSON, a marked command in prose ("decision: X"), or the only command name there.
+ReplySource = Literal["json", "json_field", "marker", "token"]
+#: The sources that mean the reply was prose, not JSON.
+PROSE_SOURCES: frozenset[str] = frozenset({"marker", "token"})
 
 _CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
 _ANSI = re.compile(r"\x1b\[[0-?]*[ -/]*[@-~]")
@@ -48,10 +53,18 @@ class ReplyError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Reply:
-    """A parsed reply: the command and the model's reasoning (sanitised)."""
+    """A parsed reply.
+
+    Attributes:
+      command: the command.
+      reasoning: the model's reasoning (sanitised).
+      source: how the command was read (see :data:`ReplySource`); ``"marker"`` or
+        ``"token"`` from a server asked for JSON means it ignored ``response_format``.
+    """
 
     command: Command
     reasoning: str
+    source: ReplySource = "json"
 
 
 def sanitize(text: str, limit: int) -> str:
@@ -152,14 +165,16 @@ def parse_reply(
       reasoning_chars: the reasoning is cut to this length.
 
     Returns:
-      The :class:`Reply`.
+      The :class:`Reply`, its ``source`` saying which of these read it.
 
     Raises:
       ReplyError: when no single allowed command can be read.
 
     Example:
       >>> parse_reply('```json\\n{"reasoning": "left is free", "command": "LANE_LEFT"}\\n```')
-      Reply(command=<Command.LANE_LEFT: 'LANE_LEFT'>, reasoning='left is free')
+      Reply(command=<Command.LANE_LEFT: 'LANE_LEFT'>, reasoning='left is free', source='json')
+      >>> parse_reply("The right lane is free. Decision: LANE_RIGHT").source
+      'marker'
     """
     if text is None or not text.strip():
         raise ReplyError("empty", "empty reply")
@@ -176,21 +191,21 @@ def parse_reply(
         reasoning = next(
             (o["reasoning"] for o in objects if isinstance(o.get("reasoning"), str)), ""
         )
-        return Reply(command, sanitize(reasoning, reasoning_chars).strip())
+        return Reply(command, sanitize(reasoning, reasoning_chars).strip(), "json")
 
     fields = _JSON_FIELD.findall(clean)
     if fields:
-        return Reply(
-            _one(fields, "the reply's command fields", allowed), _prose(clean, reasoning_chars)
-        )
+        command = _one(fields, "the reply's command fields", allowed)
+        return Reply(command, _prose(clean, reasoning_chars), "json_field")
 
     marked = _MARKER.findall(clean)
     if marked:
-        return Reply(_to_command(marked[-1], allowed), _prose(clean, reasoning_chars))
+        return Reply(_to_command(marked[-1], allowed), _prose(clean, reasoning_chars), "marker")
 
     tokens = _TOKEN.findall(clean)
     if tokens:
-        return Reply(_one(tokens, "the reply's prose", allowed), _prose(clean, reasoning_chars))
+        command = _one(tokens, "the reply's prose", allowed)
+        return Reply(command, _prose(clean, reasoning_chars), "token")
     raise ReplyError("malformed", "no command in the reply")
 
 

@@ -1,11 +1,16 @@
 """The LVLM prompt of the paper's Fig. 3, rendered from plain, editable template files.
 
-The user message holds, in the order of ``templates/user.txt``: the user instruction, the
-sensor observation as text, a note on the attached bird's-eye-view image, the in-context
-memory of the last decisions, MPC Builder's feasibility feedback, the safety instructions
-(switchable, for the paper's ablation), the command format and the zero-shot
-chain-of-thought cue. The image travels as a base64 PNG ``image_url`` part; in text-only
-mode, or when the observation has no image, the user content is a plain string.
+The sections are the paper's: the user instruction, the sensor observation as text, a
+note on the attached bird's-eye-view image, the in-context memory of the last decisions,
+MPC Builder's feasibility feedback, the safety instructions (switchable, for the paper's
+ablation), the command format and the zero-shot chain-of-thought cue. They are laid out
+so that a server's prompt cache can reuse most of each request: what does not change
+between decisions (the planner's role, the instruction, the image note, the safety
+instructions, the commands and format, the cue) is the system message, in the order of
+``templates/prefix.txt``; the user message (``templates/user.txt``) holds the memory,
+the feedback and, last, the observation. The image travels as a base64 PNG ``image_url``
+part; in text-only mode, or when the observation has no image, the user content is a
+plain string.
 
 Templates use :class:`string.Template` (``$name``), so the JSON example in ``format.txt``
 needs no escaping. A user directory overrides the packaged templates file by file.
@@ -273,6 +278,40 @@ class PromptBuilder:
 
     # -- messages ---------------------------------------------------------------------
 
+    def _sections(
+        self,
+        observation: Observation,
+        feedback: Feedback | None,
+        memory: Iterable[MemoryEntry],
+        with_image: bool,
+    ) -> dict[str, str]:
+        # Every section is offered to both layout templates, so a user's copy of
+        # prefix.txt / user.txt can move any section from one message to the other.
+        return {
+            "system": self.templates.render("system"),
+            "instruction": self.instruction.strip(),
+            "observation": self.observation_text(observation),
+            "image": self.templates.render("image") if with_image else "",
+            "memory": self.memory_text(memory),
+            "feedback": self.feedback_text(feedback),
+            "safety": self.safety_text(),
+            "format": self.format_text(),
+            "cot": self.templates.render("cot") if self.chain_of_thought else "",
+        }
+
+    def _layout(self, name: str, sections: Mapping[str, str]) -> str:
+        text = self.templates.render(name, **sections)
+        return re.sub(r"\n{3,}", "\n\n", text).strip() + "\n"
+
+    def system_text(self, *, with_image: bool = False) -> str:
+        """The system message: what does not change between decisions (``prefix.txt``).
+
+        It is a stable prefix of every request of a run, so a server with a prompt cache
+        (llama.cpp, vLLM, OpenAI) reads it once instead of at every decision.
+        """
+        empty = Observation(0.0, [0.0, 0.0, 0.0, 0.0], np.zeros((0, 4)), [0.0])
+        return self._layout("prefix", self._sections(empty, None, (), with_image))
+
     def user_text(
         self,
         observation: Observation,
@@ -281,19 +320,9 @@ class PromptBuilder:
         *,
         with_image: bool = False,
     ) -> str:
-        """The user message's text, empty sections dropped."""
-        text = self.templates.render(
-            "user",
-            instruction=self.instruction.strip(),
-            observation=self.observation_text(observation),
-            image=self.templates.render("image") if with_image else "",
-            memory=self.memory_text(memory),
-            feedback=self.feedback_text(feedback),
-            safety=self.safety_text(),
-            format=self.format_text(),
-            cot=self.templates.render("cot") if self.chain_of_thought else "",
-        )
-        return re.sub(r"\n{3,}", "\n\n", text).strip() + "\n"
+        """The user message (``user.txt``): memory, feedback, then the observation last;
+        empty sections dropped."""
+        return self._layout("user", self._sections(observation, feedback, memory, with_image))
 
     def build(
         self,
@@ -309,12 +338,16 @@ class PromptBuilder:
           memory: past decisions, oldest first.
 
         Returns:
-          ``[system, user]`` messages; the user content is a list of a text part and an
-          ``image_url`` part when an image is attached, else a string.
+          ``[system, user]`` messages. The system message holds what stays the same
+          between decisions (role, instruction, safety, commands, format); the user
+          message holds memory, feedback and, last, the observation. The user content
+          is a list of a text part and an ``image_url`` part when an image is
+          attached, else a string.
         """
         with_image = self.vision and observation.image is not None
-        text = self.user_text(observation, feedback, memory, with_image=with_image)
-        system = {"role": "system", "content": self.templates.render("system")}
+        sections = self._sections(observation, feedback, memory, with_image)
+        text = self._layout("user", sections)
+        system = {"role": "system", "content": self._layout("prefix", sections)}
         if not with_image:
             return [system, {"role": "user", "content": text}]
         image = {"type": "image_url", "image_url": {"url": png_data_url(observation.image)}}

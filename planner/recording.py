@@ -5,11 +5,15 @@ parameters, the ``response_format`` asked for and the messages, images included.
 count by their pixels (the PNG's header and decompressed scanlines), not by the
 compressed bytes, so a different zlib build does not change the key.
 
-Each JSONL line is one exchange: the key, the parameters, the messages (images elided to
-their hash unless ``store_images``), and the response (content, usage, finish reason,
-retries, latency) or the error it ended in. Errors are replayed too, so an episode with a
-timeout in it replays with the same fallback. Nothing from the HTTP layer (headers, the
-API key) is written.
+Each JSONL line is one exchange: the key, the parameters the request was answered with,
+the messages (images elided to their hash unless ``store_images``), the response
+(content, usage, finish reason, retries, latency) or the error it ended in, and the HTTP
+attempts it took (``"attempts"``: status, fault, time and the text that came back, cut;
+see :class:`planner.client.Attempt`), so that a runaway reply, a retried 5xx or a
+timeout can be looked at afterwards. Errors are replayed too, so an episode with a
+timeout in it replays with the same fallback. Nothing from the HTTP layer but the
+attempts' bodies is written: no headers, and the API key is redacted wherever it occurs.
+Recordings from before ``"attempts"`` (version 1) replay as they did.
 """
 
 from __future__ import annotations
@@ -25,11 +29,18 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from planner.client import ChatBackend, ChatError, ChatResult, Messages, ReplayMissError
+from planner.client import (
+    Attempt,
+    ChatBackend,
+    ChatError,
+    ChatResult,
+    Messages,
+    ReplayMissError,
+)
 from planner.lvlm import LVLMPlanner
 
 _PNG_URL = "data:image/png;base64,"
-_VERSION = 1
+_VERSION = 2  # 2: with "attempts"
 
 
 def _png_pixels_digest(png: bytes) -> str | None:
@@ -107,6 +118,10 @@ def request_key(
 class RecordingClient:
     """Wraps a backend and appends every exchange to a JSONL file.
 
+    The parameters (and so the key) are read from the inner backend after each exchange:
+    a client that adapted to its server during it (``max_completion_tokens``, no
+    ``temperature``) records what it actually sent.
+
     Args:
       inner: the backend that answers (usually a :class:`planner.client.ChatClient`).
       path: the JSONL file; appended to, created with its folder if missing.
@@ -125,6 +140,17 @@ class RecordingClient:
     def params(self) -> dict[str, Any]:
         return self.inner.params
 
+    @property
+    def deadline_s(self) -> float | None:
+        """The inner backend's default deadline, if it has one."""
+        return getattr(self.inner, "deadline_s", None)
+
+    def close(self) -> None:
+        """Close the inner backend when it has ``close``."""
+        close = getattr(self.inner, "close", None)
+        if close is not None:
+            close()
+
     def _write(self, record: dict[str, Any]) -> None:
         line = json.dumps(record, ensure_ascii=False, separators=(",", ":"))
         redact = getattr(self.inner, "redact", None)
@@ -141,38 +167,47 @@ class RecordingClient:
         deadline_s: float | None = None,
     ) -> ChatResult:
         """Answer through the inner backend and record the exchange (or its error)."""
-        params = self.inner.params
-        record: dict[str, Any] = {
-            "v": _VERSION,
-            "key": request_key(params, messages, response_format),
-            "params": params,
-            "response_format": response_format,
-            "messages": list(messages) if self.store_images else _canonical(messages),
-        }
         try:
             result = self.inner.complete(
                 messages, response_format=response_format, deadline_s=deadline_s
             )
         except ChatError as err:
+            record = self._record(messages, response_format)
             record["error"] = {
                 "kind": err.kind,
                 "message": str(err),
                 "retries": err.retries,
                 "status": err.status,
             }
+            record["attempts"] = [a.to_dict() for a in err.attempts]
             self._write(record)
             raise
+        record = self._record(messages, response_format)
         record["response"] = {
             "content": result.content,
             "prompt_tokens": result.prompt_tokens,
             "completion_tokens": result.completion_tokens,
+            "cached_tokens": result.cached_tokens,
             "finish_reason": result.finish_reason,
             "retries": result.retries,
             "latency_s": result.latency_s,
             "response_format_used": result.response_format_used,
         }
+        record["attempts"] = [a.to_dict() for a in result.attempts]
         self._write(record)
         return result
+
+    def _record(
+        self, messages: Messages, response_format: Mapping[str, Any] | None
+    ) -> dict[str, Any]:
+        params = self.inner.params  # after the exchange: what the answered request carried
+        return {
+            "v": _VERSION,
+            "key": request_key(params, messages, response_format),
+            "params": params,
+            "response_format": response_format,
+            "messages": list(messages) if self.store_images else _canonical(messages),
+        }
 
 
 class ReplayClient:
@@ -226,6 +261,9 @@ class ReplayClient:
     def __len__(self) -> int:
         return sum(len(v) for v in self._records.values())
 
+    def close(self) -> None:
+        """Nothing to release (for symmetry with the live backends)."""
+
     def complete(
         self,
         messages: Messages,
@@ -253,19 +291,28 @@ class ReplayClient:
             i = self._served.get(key, 0)
             self._served[key] = i + 1
         record = records[min(i, len(records) - 1)]
+        attempts = tuple(Attempt.from_dict(a) for a in record.get("attempts", ()))
         if "error" in record:
             e = record["error"]
-            raise ChatError(e["kind"], e["message"], retries=e["retries"], status=e["status"])
+            raise ChatError(
+                e["kind"],
+                e["message"],
+                retries=e["retries"],
+                status=e["status"],
+                attempts=attempts,
+            )
         r = record["response"]
         return ChatResult(
             content=r["content"],
             prompt_tokens=r["prompt_tokens"],
             completion_tokens=r["completion_tokens"],
+            cached_tokens=r.get("cached_tokens", 0),
             retries=r["retries"],
             latency_s=r["latency_s"],
             finish_reason=r["finish_reason"],
             response_format_used=r["response_format_used"],
             replayed=True,
+            attempts=attempts,
         )
 
 

@@ -115,18 +115,27 @@ def sweep_condition(recklessness: float) -> Condition:
     )
 
 
+#: Planners the experiment can use.
+PLANNER_KINDS: tuple[str, ...] = ("offline", "local", "openai", "replay")
+
+
 @dataclasses.dataclass(frozen=True)
 class PlannerChoice:
     """Which planner the experiment uses (the same one for every method).
 
     Attributes:
       kind: ``"offline"`` (the emulation, :class:`planner.hurried.HurriedDriverPlanner`),
-        ``"openai"`` (an OpenAI-compatible endpoint) or ``"replay"`` (a recording).
-      model, base_url, api_key_env: the endpoint (``openai``; ``model`` also for replay).
-      vision: send the bird's-eye-view image (the paper's LVLM saw it).
-      record_dir: ``openai``: record every episode's exchanges to
+        ``"openai"`` (an OpenAI-compatible endpoint), ``"local"`` (a packaged model on a
+        local llama.cpp server, :mod:`planner.local`) or ``"replay"`` (a recording).
+      model, base_url, api_key_env: the endpoint (``openai``; ``model`` also for local
+        and replay).
+      vision: send the bird's-eye-view image (the paper's LVLM saw it; ``local`` never).
+      record_dir: ``openai`` and ``local``: record every episode's exchanges to
         ``record_dir/<recording stem>.jsonl`` (a side effect, not part of the episode key).
       recording_dir: ``replay``: where those recordings are.
+      gguf: ``local``: a ``.gguf`` file instead of the packaged model.
+      llm_threads, llm_ctx: ``local``: server threads (None: one per server core) and
+        context size; they change speed, not answers, so they are not in the key.
     """
 
     kind: str = "offline"
@@ -136,10 +145,13 @@ class PlannerChoice:
     vision: bool = True
     record_dir: str | None = None
     recording_dir: str | None = None
+    gguf: str | None = None
+    llm_threads: int | None = None
+    llm_ctx: int = 4096
 
     def __post_init__(self) -> None:
-        if self.kind not in ("offline", "openai", "replay"):
-            raise ValueError(f"planner kind must be offline, openai or replay, got {self.kind!r}")
+        if self.kind not in PLANNER_KINDS:
+            raise ValueError(f"planner kind must be one of {PLANNER_KINDS}, got {self.kind!r}")
         if self.kind == "replay" and not self.recording_dir:
             raise ValueError("the replay planner needs recording_dir")
 
@@ -155,8 +167,10 @@ class EpisodeSpec:
       max_steps: control steps (None: the scenario's full 50 s = 1000 steps).
       planner: the planner's resolved identity (JSON-ready).
       builder: the MPC builder's settings (JSON-ready), None for ``pid``.
-      record_dir: where an ``openai`` planner records (not part of the key).
+      record_dir: where an ``openai`` or ``local`` planner records (not part of the key).
       api_key_env: the env var holding the API key (not part of the key).
+      local: ``local``: the server's speed settings (``gguf``, ``threads``, ``n_ctx``;
+        the key has the model's name and file name instead).
     """
 
     condition: str
@@ -167,6 +181,7 @@ class EpisodeSpec:
     builder: dict[str, Any] | None
     record_dir: str | None = None
     api_key_env: str = "OPENAI_API_KEY"
+    local: dict[str, Any] | None = None
 
     def identity(self) -> dict[str, Any]:
         """Everything that determines the episode's outcome."""
@@ -191,11 +206,13 @@ class EpisodeSpec:
 
     @property
     def recording_stem(self) -> str:
-        """File stem of the episode's LVLM recording: the same for the ``openai`` run that
-        records it and the ``replay`` run that reads it (neither the kind nor the paths
-        enter it)."""
+        """File stem of the episode's LVLM recording: the same for the ``openai`` or
+        ``local`` run that records it and the ``replay`` run that reads it (neither the
+        kind, the paths nor the local sampling settings enter it)."""
         planner = {
-            k: v for k, v in self.planner.items() if k not in ("kind", "base_url", "recording_dir")
+            k: v
+            for k, v in self.planner.items()
+            if k not in ("kind", "base_url", "recording_dir", "gguf", "sampling")
         }
         tag = _digest({"planner": planner, "builder": self.builder, "method": self.method})[:10]
         return f"{self.method}_{self.seed}_{tag}"
@@ -240,6 +257,12 @@ def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -
     }
     if choice.kind == "openai":
         out["base_url"] = choice.base_url
+    elif choice.kind == "local":
+        from planner.local import LOCAL_SAMPLING
+
+        out["vision"] = False  # no packaged model sees images
+        out["gguf"] = Path(choice.gguf).name if choice.gguf else None
+        out["sampling"] = dict(LOCAL_SAMPLING)
     else:
         out["recording_dir"] = str(choice.recording_dir)
     return out
@@ -295,11 +318,20 @@ def episode_specs(
                         max_steps=max_steps,
                         planner=ident,
                         builder=build,
-                        record_dir=choice.record_dir if choice.kind == "openai" else None,
+                        record_dir=choice.record_dir
+                        if choice.kind in ("openai", "local")
+                        else None,
                         api_key_env=choice.api_key_env,
+                        local=_local_settings(choice),
                     )
                 )
     return specs
+
+
+def _local_settings(choice: PlannerChoice) -> dict[str, Any] | None:
+    if choice.kind != "local":
+        return None
+    return {"gguf": choice.gguf, "threads": choice.llm_threads, "n_ctx": choice.llm_ctx}
 
 
 # -- building the pieces (in the worker) ---------------------------------------------------
@@ -362,11 +394,23 @@ def make_planner(spec: EpisodeSpec) -> Any:
         "vision": p["vision"],
         "commands": PID_COMMANDS if p["commands"] == "pid" else MPC_COMMANDS,
     }
+    record = None
+    if spec.record_dir and p["kind"] in ("openai", "local"):
+        Path(spec.record_dir).mkdir(parents=True, exist_ok=True)
+        record = Path(spec.record_dir) / f"{spec.recording_stem}.jsonl"
+    if p["kind"] == "local":
+        local = spec.local or {}
+        return factory(
+            "local",
+            model=p["model"],
+            gguf=local.get("gguf"),
+            threads=local.get("threads"),
+            n_ctx=local.get("n_ctx", 4096),
+            record=record,
+            **p["sampling"],
+            **prompt,
+        )
     if p["kind"] == "openai":
-        record = None
-        if spec.record_dir:
-            Path(spec.record_dir).mkdir(parents=True, exist_ok=True)
-            record = Path(spec.record_dir) / f"{spec.recording_stem}.jsonl"
         return factory(
             "openai",
             base_url=p["base_url"],

@@ -21,6 +21,7 @@ from benchmarks.experiment.conditions import (
     Condition,
     EpisodeSpec,
 )
+from benchmarks.experiment.planner_report import comparison_section, planner_section
 from benchmarks.experiment.seeds import SEEDS
 from benchmarks.experiment.stats import Interval, bootstrap_ci, wilson
 
@@ -729,7 +730,9 @@ def render_report(
       specs: the requested episodes.
       rows: key -> JSONL row (missing keys are reported as missing).
       conditions: the conditions run, in report order.
-      meta: ``seeds``, ``max_steps``, ``planner`` (a description), ``num_samples``.
+      meta: ``seeds``, ``max_steps``, ``planner`` (a description), ``num_samples``, and
+        optionally ``compare``: run label -> method -> rows of other runs to show next
+        to this one (:func:`benchmarks.experiment.planner_report.comparison_section`).
       plots: which plots exist (file name -> bool).
     """
     plots = plots or {}
@@ -780,6 +783,9 @@ def render_report(
     out += _table2(aggs, len(seeds))
     if plots.get(SAFETY_PNG):
         out += [f"![success and safe-LC rate per method]({SAFETY_PNG})", ""]
+    out += planner_section(groups)
+    mine = {m: groups[("main", m)]["rows"] for m in METHODS if ("main", m) in groups}
+    out += comparison_section(mine, meta.get("compare") or {}, PAPER["table2"])
     if any(c.name == "no_safety" for c in conditions):
         out += _table3(aggs)
     if any(c.name == "no_iocp" for c in conditions):

@@ -92,6 +92,7 @@ NON_OUTCOME_FIELDS = frozenset(
         "wall_s",
         "controller_latency_ms",
         "planner_latency_ms",
+        "planner_stats",  # latency and retries of a live LLM
         "compilations",
         "compile_s",
         "setup_s",
@@ -253,14 +254,21 @@ class _Worker:
             counts.append(builder.compilations)
 
         start = builder.compilations if builder is not None else 0
-        log = run_episode(
-            adapter,
-            planner,
-            builder,
-            make_loop_config(spec),
-            seed=spec.seed,
-            on_step=count_compilations if builder is not None else None,
-        )
+        try:
+            log = run_episode(
+                adapter,
+                planner,
+                builder,
+                make_loop_config(spec),
+                seed=spec.seed,
+                on_step=count_compilations if builder is not None else None,
+            )
+            stats = getattr(planner, "episode_stats", None)
+            planner_stats = stats() if callable(stats) else None
+        finally:
+            close = getattr(planner, "close", None)
+            if close is not None:
+                close()  # a local model's server must not outlive its episode
         n_steps = adapter.n_steps
         if spec.max_steps is not None:
             n_steps = min(spec.max_steps, n_steps)
@@ -270,7 +278,11 @@ class _Worker:
         compiled = np.zeros(latency.size, bool)
         if counts:
             compiled = np.diff(np.asarray([start, *counts])) > 0
-        lc = [d for d in log.decisions if d.command in ("LANE_LEFT", "LANE_RIGHT")]
+        lc = [
+            d
+            for d in log.decisions
+            if d.command in ("LANE_LEFT", "LANE_RIGHT") and not d.fallback and not d.continues
+        ]
         row: dict[str, Any] = {
             "key": spec.key,
             "condition": spec.condition,
@@ -285,6 +297,7 @@ class _Worker:
             "builder": spec.builder,
             "reckless_decisions": sum(bool(d.info.get("ignored_gap")) for d in lc),
             "builder_stats": dict(log.builder_stats),
+            "planner_stats": planner_stats,
             # Timing (NON_OUTCOME_FIELDS): compile steps are excluded from the percentiles.
             "controller_latency_ms": latency_percentiles_ms(latency[~compiled]),
             "compilations": int(compiled.sum()),

@@ -25,6 +25,15 @@ SEEDS: tuple[int, ...] = (
 #: ``--quick`` (CI): the first two seeds.
 QUICK_SEEDS: tuple[int, ...] = SEEDS[:2]
 
+#: ``--planner local``: the real-model subset, the first four of the 30 seeds on which the
+#: ego does not start in lane 0 (101 and 105 start in lane 2, 103 and 106 in lane 1).
+#: Why not all 30: a CPU-served 135M model takes 4-9 s per decision and the simulator
+#: waits for it, so one seed (three methods, about 120 decisions) costs about 12 minutes
+#: on a 2-core machine; four fit in an hour. Why not lane 0: the packaged SmolLM2 answers
+#: LANE_LEFT almost always, and there every LANE_LEFT is refused ("no lane"): such
+#: episodes test nothing.
+LOCAL_LLM_SEEDS: tuple[int, ...] = (101, 103, 105, 106)
+
 #: Recklessness values of the offline planner's sweep (probability of asking for a lane
 #: change although the target-lane gap is too small). 0.12 and 1.0 are the planner's
 #: defaults with and without the safety instruction (planner.hurried.DEFAULT_RECKLESSNESS),

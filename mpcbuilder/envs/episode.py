@@ -60,7 +60,13 @@ class LoopConfig:
 
 @dataclasses.dataclass
 class DecisionRecord:
-    """One planning step."""
+    """One planning step.
+
+    Attributes:
+      continues: the command repeats the lane change in progress, which MPC Builder
+        continues (:meth:`mpcbuilder.MPCBuilder.continues`): not a new lane-change
+        decision, and not scored as one.
+    """
 
     step: int
     time: float
@@ -70,6 +76,7 @@ class DecisionRecord:
     unsafe_at_decision: bool
     latency_s: float
     info: dict[str, Any]
+    continues: bool = False
 
 
 @dataclasses.dataclass
@@ -165,6 +172,10 @@ def run_episode(
             latency = time.perf_counter() - tp
             command = decision.command
             relative_to = builder.task.lane if builder is not None else None
+            # A fallback is no decision, and a repeated lane change is its continuation:
+            # neither is scored as a new lane-change decision.
+            continues = builder is not None and builder.continues(command, obs)
+            new = not decision.fallback and not continues
             log.decisions.append(
                 DecisionRecord(
                     step=k,
@@ -172,9 +183,10 @@ def run_episode(
                     command=command.value,
                     rationale=decision.rationale,
                     fallback=decision.fallback,
-                    unsafe_at_decision=unsafe_at_decision(obs, command, relative_to),
+                    unsafe_at_decision=new and unsafe_at_decision(obs, command, relative_to),
                     latency_s=latency,
                     info=dict(decision.info),
+                    continues=continues,
                 )
             )
             # A fallback ("keep the current task") is no new request: re-requesting a

@@ -14,6 +14,7 @@ The same ground-truth definition applies to the MPC methods and to the PID basel
 
 from __future__ import annotations
 
+import collections
 import math
 from typing import Any
 
@@ -78,7 +79,14 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
     arr = log.arrays()
     ego, u = arr["ego"], arr["u"]
     events = lane_change_events(log, lane_centers)
-    lc_decisions = [d for d in log.decisions if d.command in ("LANE_LEFT", "LANE_RIGHT")]
+    # A fallback ("keep the current task") decides nothing, and a repeated lane change
+    # continues the one in progress: neither is a lane-change decision.
+    lc_decisions = [
+        d
+        for d in log.decisions
+        if d.command in ("LANE_LEFT", "LANE_RIGHT") and not d.fallback and not d.continues
+    ]
+    commands = collections.Counter(d.command for d in log.decisions if not d.fallback)
     steps = len(log.u)
     own_front = arr["gaps"][np.arange(len(arr["lane"])), arr["lane"], 0]
     jerk = np.diff(u[:, 0]) / log.dt if len(u) > 1 else np.zeros(0)
@@ -98,7 +106,10 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "planning_steps": len(log.decisions),
         "lane_change_decisions": len(lc_decisions),
         "unsafe_lane_change_decisions": sum(d.unsafe_at_decision for d in lc_decisions),
+        "lane_change_continuations": sum(d.continues for d in log.decisions),
         "planner_fallbacks": sum(d.fallback for d in log.decisions),
+        "planner_commands": dict(sorted(commands.items())),
+        "planner_cached_tokens": int(sum(d.info.get("cached_tokens") or 0 for d in log.decisions)),
         "planner_prompt_tokens": int(prompt_tokens),
         "planner_completion_tokens": int(completion_tokens),
         "lane_changes_executed": len(events),

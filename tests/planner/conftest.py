@@ -35,7 +35,9 @@ def api_key(monkeypatch):
 
 @pytest.fixture
 def make_client(chat_server, api_key):
-    """``make_client(**overrides)``: a ChatClient on the test server with small timings."""
+    """``make_client(**overrides)``: a ChatClient on the test server with small timings;
+    each is closed after the test (before the server stops)."""
+    clients: list[ChatClient] = []
 
     def make(**overrides) -> ChatClient:
         options = dict(
@@ -48,9 +50,12 @@ def make_client(chat_server, api_key):
             trust_env=False,  # stay on 127.0.0.1 whatever proxy the environment names
         )
         options.update(overrides)
-        return ChatClient(chat_server.base_url, "test-model", **options)
+        clients.append(ChatClient(chat_server.base_url, "test-model", **options))
+        return clients[-1]
 
-    return make
+    yield make
+    for client in clients:
+        client.close()
 
 
 def scene(t: float = 0.0, *, image: bool = True, seed: int = 0) -> Observation:

@@ -38,7 +38,7 @@ def test_openai_kind(tmp_path):
 
 
 def test_unknown_and_registered_kinds():
-    with pytest.raises(ValueError, match="known: \\['offline', 'openai', 'replay'"):
+    with pytest.raises(ValueError, match="known: \\['local', 'offline', 'openai', 'replay'"):
         make_planner("gpt-5-turbo")
     with pytest.raises(ValueError, match="already registered"):
         register_planner("openai", lambda **kw: None)

@@ -1,15 +1,30 @@
 import json
 import logging
+import threading
 import time
 
 import pytest
-from chat_server import answer, close, invalid_body, respond, stall, status, text
+from chat_server import (
+    NO_MMPROJ,
+    _send,
+    answer,
+    close,
+    error,
+    has_image,
+    invalid_body,
+    respond,
+    stall,
+    status,
+    text,
+    text_only_model,
+)
 from conftest import IMAGE_SHAPE
 from png_decode import decode_data_url
 
 from mpcbuilder.commands import Command
 from mpcbuilder.report import Feedback, SwitchStatus, Violation
 from planner.base import Planner
+from planner.client import ChatResult
 from planner.lvlm import LVLMPlanner
 from planner.prompt import PromptBuilder
 
@@ -222,3 +237,141 @@ def test_a_server_model_that_reads_its_prompt(chat_server, make_planner, observa
         Command.LANE_LEFT,
         Command.IDLE,
     ]
+
+
+def test_a_text_only_server_turns_the_planner_text_only(
+    chat_server, make_planner, observation, caplog
+):
+    chat_server.default = text_only_model(answer("LANE_LEFT", "no image needed"))  # llama.cpp
+    planner = make_planner(deadline_s=2.0)
+    first = planner.plan(observation(0.0), None)
+    assert first.command is Command.LANE_LEFT and not first.fallback
+    assert first.info["image_unsupported"] and not first.info["image"]
+    assert planner.text_only and planner.prompt.vision  # the prompt builder is untouched
+    second = planner.plan(observation(1.0), None)
+    assert not second.fallback and not second.info["image"]
+    assert "image_unsupported" not in second.info
+    assert [has_image(r.body) for r in chat_server.requests] == [True, False, False]
+    # The re-sent request is the text-only prompt (no image note), format kept.
+    resent = chat_server.requests[1].body
+    expected = PromptBuilder(vision=False).build(observation(0.0))
+    assert resent["messages"] == expected and resent["response_format"]["type"] == "json_schema"
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "text-only" in warnings[0].message
+    assert "mmproj" in warnings[0].message
+    stats = planner.episode_stats()
+    assert stats["image_unsupported"] == 1 and stats["text_only"] and stats["fallbacks"] == 0
+    planner.reset()
+    assert planner.text_only and planner.episode_stats()["image_unsupported"] == 0
+
+
+@pytest.mark.parametrize(
+    "status_code, body",
+    [
+        # vLLM serving a text model; Ollama likewise.
+        (400, {"object": "error", "message": "m is not a multimodal model None", "code": 400}),
+        (400, {"error": {"message": "this model does not support image input"}}),
+    ],
+)
+def test_other_servers_that_cannot_take_images(
+    chat_server, make_planner, observation, status_code, body
+):
+    def server(handler, request):
+        if has_image(request):
+            _send(handler, status_code, json.dumps(body).encode())
+        else:
+            answer("IDLE")(handler, request)
+
+    chat_server.default = server
+    planner = make_planner()
+    decision = planner.plan(observation(), None)
+    assert not decision.fallback and decision.info["image_unsupported"] and planner.text_only
+    # The 400 is not taken for a rejected response_format: it goes with both requests.
+    assert [has_image(r.body) for r in chat_server.requests] == [True, False]
+    assert all("response_format" in r.body for r in chat_server.requests)
+
+
+def test_the_text_only_resend_keeps_the_decision_deadline(chat_server, make_planner, observation):
+    chat_server.script(stall(0.3, then=error(500, NO_MMPROJ)), stall(10))
+    start = time.monotonic()
+    decision = make_planner(deadline_s=0.6).plan(observation(), None)
+    assert time.monotonic() - start < 0.8
+    assert decision.fallback and decision.info["failure"] == "timeout"
+    assert decision.info["image_unsupported"]
+    assert len(chat_server.requests) == 2
+
+
+def test_an_unsupported_request_without_image_words_is_a_fallback(
+    chat_server, make_planner, observation
+):
+    chat_server.default = status(400, message="tool calls are not supported")
+    planner = make_planner()
+    decision = planner.plan(observation(), None)
+    assert decision.fallback and decision.info["failure"] == "unsupported"
+    assert not planner.text_only and len(chat_server.requests) == 1
+
+
+@pytest.mark.parametrize(
+    "content",
+    ['{"reasoning": "The left lane has a gap of 25 m, but the car behind is clo', ""],
+)
+def test_a_reply_cut_by_the_token_limit_is_truncated(
+    chat_server, make_planner, observation, content
+):
+    chat_server.script(text(content, usage=(500, 1024), finish_reason="length"))
+    planner = make_planner()
+    decision = planner.plan(observation(), None)
+    assert decision.fallback and decision.info["failure"] == "truncated"
+    assert "token limit after 1024 tokens" in decision.rationale
+    assert planner.episode_stats()["failures"] == {"truncated": 1}
+
+
+def test_a_cut_reply_that_holds_a_command_is_used(chat_server, make_planner, observation):
+    chat_server.script(
+        text('{"command": "LANE_RIGHT", "reasoning": "the right', finish_reason="length")
+    )
+    decision = make_planner().plan(observation(), None)
+    assert decision.command is Command.LANE_RIGHT and not decision.fallback
+    assert decision.info["finish_reason"] == "length"
+
+
+def test_prose_although_json_was_asked_for_is_counted(chat_server, make_planner, observation):
+    chat_server.script(
+        text("The right lane is free.\nDecision: LANE_RIGHT"),  # ignores response_format
+        answer("IDLE"),
+    )
+    planner = make_planner()
+    prose, json_reply = (planner.plan(observation(float(t)), None) for t in range(2))
+    assert prose.command is Command.LANE_RIGHT and not prose.fallback
+    assert (prose.info["reply_source"], prose.info["prose_reply"]) == ("marker", True)
+    assert (json_reply.info["reply_source"], json_reply.info["prose_reply"]) == ("json", False)
+    assert planner.episode_stats()["prose_replies"] == 1
+    chat_server.script(text("Keep going. IDLE"))
+    unasked = make_planner(structured_output=None)
+    decision = unasked.plan(observation(), None)
+    assert decision.info["reply_source"] == "token" and not decision.info["prose_reply"]
+    assert unasked.episode_stats()["prose_replies"] == 0
+
+
+def test_close_and_context_manager(chat_server, make_client, observation):
+    def loop_threads():
+        return {t for t in threading.enumerate() if t.name.startswith("chat-client-")}
+
+    before = loop_threads()
+    with LVLMPlanner(make_client()) as planner:
+        planner.plan(observation(), None)
+        assert len(loop_threads() - before) == 1
+    assert loop_threads() - before == set()
+    planner.close()  # idempotent
+
+
+def test_close_without_a_closable_backend(observation):
+    class Canned:
+        params = {"model": "canned"}
+
+        def complete(self, messages, *, response_format=None, deadline_s=None):
+            return ChatResult('{"reasoning": "", "command": "IDLE"}')
+
+    planner = LVLMPlanner(Canned())
+    assert planner.plan(observation(), None).command is Command.IDLE
+    planner.close()

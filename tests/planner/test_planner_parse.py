@@ -76,3 +76,18 @@ def test_response_format():
     assert response_format(None) is None
     with pytest.raises(ValueError):
         response_format("xml")
+
+
+@pytest.mark.parametrize(
+    "text, source",
+    [
+        ('{"reasoning": "x", "command": "IDLE"}', "json"),
+        ('Sure!\n```json\n{"reasoning": "x", "command": "IDLE"}\n```', "json"),
+        ('{"reasoning": "the gap is 30 m", "command": "IDLE"', "json_field"),
+        ("LANE_LEFT is unsafe.\nFinal answer: **IDLE**", "marker"),
+        ("Keep going. IDLE", "token"),
+    ],
+)
+def test_source_says_how_the_command_was_read(text, source):
+    reply = parse_reply(text)
+    assert reply.command is Command.IDLE and reply.source == source

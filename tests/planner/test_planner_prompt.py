@@ -9,8 +9,10 @@ from planner.prompt import PAPER_INSTRUCTION, MemoryEntry, PromptBuilder, Templa
 
 
 def user_text(messages):
+    """The whole prompt's text: the system message and the user message's text."""
     content = messages[1]["content"]
-    return content if isinstance(content, str) else content[0]["text"]
+    user = content if isinstance(content, str) else content[0]["text"]
+    return messages[0]["content"] + user
 
 
 def test_default_instruction_is_the_papers(observation):
@@ -85,7 +87,7 @@ def test_image_part_is_a_png_of_the_observation(observation):
     obs = observation()
     messages = PromptBuilder().build(obs)
     text_part, image_part = messages[1]["content"]
-    assert text_part["type"] == "text" and "bird's-eye view" in text_part["text"]
+    assert text_part["type"] == "text" and "bird's-eye view" in messages[0]["content"]
     assert image_part["type"] == "image_url"
     np.testing.assert_array_equal(decode_data_url(image_part["image_url"]["url"]), obs.image)
 
@@ -96,7 +98,7 @@ def test_text_only_mode(observation):
         PromptBuilder().build(observation(image=False)),
     ):
         assert isinstance(messages[1]["content"], str)
-        assert "bird's-eye view" not in messages[1]["content"]
+        assert "bird's-eye view" not in user_text(messages)
 
 
 def test_deterministic(observation):
@@ -107,7 +109,7 @@ def test_user_templates_override(tmp_path, observation):
     (tmp_path / "instruction.txt").write_text("Drive calmly, the passengers are asleep.")
     (tmp_path / "system.txt").write_text("You are a cautious planner.")
     messages = PromptBuilder(templates=tmp_path).build(observation())
-    assert messages[0]["content"] == "You are a cautious planner."
+    assert messages[0]["content"].startswith("You are a cautious planner.\n")
     assert "passengers are asleep" in user_text(messages)
     assert "Safety instructions" in user_text(messages)  # the rest stays packaged
     assert "custom" in user_text(PromptBuilder(instruction="custom").build(observation()))
@@ -120,3 +122,32 @@ def test_template_errors(tmp_path):
         Templates.load().render("nope")
     with pytest.raises(KeyError):
         Templates.load().render("safety")  # $d_safe missing
+
+
+def test_what_does_not_change_is_one_stable_prefix(observation):
+    """The system message is the same at every decision of a run; the user message
+    holds memory, feedback and, last, the observation (a prompt cache reuses the
+    prefix)."""
+    builder = PromptBuilder(vision=False)
+    feedback = Feedback(Command.LANE_LEFT, SwitchStatus.REJECTED, 50, None)
+    first = builder.build(observation(0.0))
+    later = builder.build(
+        observation(7.5), feedback, [MemoryEntry(1.0, Command.LANE_LEFT, "gap on the left")]
+    )
+    assert first[0] == later[0] and first[0]["content"] == builder.system_text()
+    system = first[0]["content"]
+    for stable in ("I'm in a hurry", "Safety instructions", "Answer with one JSON", "step by"):
+        assert stable in system
+    user = later[1]["content"]
+    assert "Sensor observation at t = 7.5 s" not in system
+    assert user.index("gap on the left") < user.index(feedback.describe())
+    assert user.index(feedback.describe()) < user.index("Sensor observation at t = 7.5 s")
+    assert user.rstrip().endswith(builder.observation_text(observation(7.5)).rstrip())
+
+
+def test_layout_templates_can_move_sections(tmp_path, observation):
+    (tmp_path / "prefix.txt").write_text("$system\n\n$format")
+    (tmp_path / "user.txt").write_text("$instruction\n\n$observation")
+    messages = PromptBuilder(templates=tmp_path, vision=False).build(observation())
+    assert "I'm in a hurry" not in messages[0]["content"]
+    assert messages[1]["content"].startswith(PAPER_INSTRUCTION)

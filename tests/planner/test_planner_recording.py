@@ -1,9 +1,10 @@
 import base64
 import json
+import threading
 
 import numpy as np
 import pytest
-from chat_server import answer, stall, status, text
+from chat_server import answer, close, reasoning_model, stall, status, text, text_only_model
 
 from planner.client import ChatError, ReplayMissError
 from planner.factory import make_planner
@@ -147,3 +148,120 @@ def test_make_planner_record_and_replay(chat_server, api_key, observation, tmp_p
     commands = [d.command for d in run_episode(live, observation, 2)]
     replay = make_planner("replay", recording=path, safety=False)
     assert [d.command for d in run_episode(replay, observation, 2)] == commands
+
+
+def test_attempts_are_recorded_for_answers_and_errors(chat_server, make_client, tmp_path, api_key):
+    path = tmp_path / "rec.jsonl"
+    chat_server.script(
+        status(500, message=f"overloaded, {api_key}"),
+        close(),
+        text("LANE_LEFT " * 1000, finish_reason="length"),  # a runaway reply
+        status(503),
+        stall(10),  # then the deadline passes
+    )
+    recorder = RecordingClient(make_client(deadline_s=0.5), path)
+    messages = [{"role": "user", "content": "hi"}]
+    runaway = recorder.complete(messages)
+    with pytest.raises(ChatError) as err:
+        recorder.complete(messages, response_format={"type": "json_object"})
+    assert err.value.kind == "timeout"
+    content = path.read_text()
+    assert api_key not in content
+    answered, timed_out = (json.loads(line) for line in content.splitlines())
+    assert answered["v"] == 2
+    assert [(a["status"], a["error"]) for a in answered["attempts"]] == [
+        (500, "http"),
+        (None, "connection"),
+        (200, None),
+    ]
+    assert "overloaded, ***" in answered["attempts"][0]["text"]
+    body = answered["attempts"][2]["text"]
+    assert body.startswith('{"id"') and "LANE_LEFT" in body and len(body) < 4100
+    assert [(a["status"], a["error"]) for a in timed_out["attempts"]] == [
+        (503, "http"),
+        (None, "timeout"),
+    ]
+    assert timed_out["attempts"][1]["elapsed_s"] > 0.3
+
+    replay = ReplayClient(path)
+    again = replay.complete(messages)
+    assert (again.content, again.finish_reason) == (runaway.content, "length")
+    assert again.attempts == runaway.attempts
+    with pytest.raises(ChatError) as replayed:
+        replay.complete(messages, response_format={"type": "json_object"})
+    assert str(replayed.value) == str(err.value)
+    assert [a.error for a in replayed.value.attempts] == ["http", "timeout"]
+
+
+def test_recordings_without_attempts_still_replay(chat_server, make_client, observation, tmp_path):
+    path = tmp_path / "rec.jsonl"
+    chat_server.script(text("plain"), answer("LANE_LEFT"), status(401), answer("IDLE"))
+    recorder = RecordingClient(make_client(), path)
+    plain = [{"role": "user", "content": "hi"}]
+    recorder.complete(plain)
+    recorded = run_episode(LVLMPlanner(recorder), observation, 3)
+    old = tmp_path / "old.jsonl"
+    lines = []
+    for line in path.read_text().splitlines():  # as version 1 wrote them
+        record = json.loads(line)
+        del record["attempts"]
+        record["v"] = 1
+        lines.append(json.dumps(record))
+    old.write_text("\n".join(lines) + "\n")
+    replayed = run_episode(ReplayPlanner(old), observation, 3)
+    assert [(d.command, d.rationale, d.fallback) for d in replayed] == [
+        (d.command, d.rationale, d.fallback) for d in recorded
+    ]
+    again = ReplayClient(old).complete(plain)
+    assert (again.content, again.attempts) == ("plain", ())
+
+
+def test_a_reasoning_model_is_recorded_with_what_was_sent(
+    chat_server, make_client, observation, tmp_path
+):
+    path = tmp_path / "rec.jsonl"
+    chat_server.default = reasoning_model(answer("LANE_LEFT"))
+    recorded = run_episode(LVLMPlanner(RecordingClient(make_client(), path)), observation, 2)
+    assert not any(d.fallback for d in recorded)
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    expected = {"model": "test-model", "max_completion_tokens": 1024}
+    assert [r["params"] for r in records] == [expected, expected]
+    assert [len(r["attempts"]) for r in records] == [3, 1]  # two rejections, then answers
+    replay = ReplayPlanner(path)
+    assert replay.backend.params == expected
+    replayed = run_episode(replay, observation, 2)
+    assert [(d.command, d.rationale) for d in replayed] == [
+        (d.command, d.rationale) for d in recorded
+    ]
+
+
+def test_a_text_only_server_records_and_replays(chat_server, make_client, observation, tmp_path):
+    path = tmp_path / "rec.jsonl"
+    chat_server.default = text_only_model(answer("LANE_RIGHT"))
+    live = LVLMPlanner(RecordingClient(make_client(), path))
+    recorded = run_episode(live, observation, 3)
+    assert live.text_only and not any(d.fallback for d in recorded)
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    assert [r.get("error", {}).get("kind") for r in records] == ["unsupported", None, None, None]
+    chat_server.stop()
+    replay = ReplayPlanner(path)
+    replayed = run_episode(replay, observation, 3)
+    assert replay.text_only
+    assert [(d.command, d.rationale, d.info["image"]) for d in replayed] == [
+        (d.command, d.rationale, d.info["image"]) for d in recorded
+    ]
+    assert replay.episode_stats()["image_unsupported"] == 1
+
+
+def test_close_reaches_the_client(chat_server, make_client, tmp_path):
+    def loop_threads():
+        return {t for t in threading.enumerate() if t.name.startswith("chat-client-")}
+
+    before = loop_threads()
+    path = tmp_path / "rec.jsonl"
+    recorder = RecordingClient(make_client(), path)
+    recorder.complete([{"role": "user", "content": "hi"}])
+    assert len(loop_threads() - before) == 1
+    recorder.close()
+    assert loop_threads() - before == set()
+    ReplayClient(path).close()  # nothing to close, but it has the method
