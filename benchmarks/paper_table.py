@@ -127,6 +127,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "distance) for the two MPC methods",
     )
     what.add_argument(
+        "--feasibility-menu",
+        action="store_true",
+        help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
+        "planner before each decision (beyond the paper)",
+    )
+    what.add_argument(
         "--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)"
     )
     what.add_argument("--samples", type=int, default=1024, help="MPPI samples K (1024)")
@@ -243,6 +249,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["no_iocp"])
     if args.literal:
         out.append(CONDITIONS["literal"])
+    if args.feasibility_menu:
+        out.append(CONDITIONS["menu"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

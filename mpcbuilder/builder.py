@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from mpcbuilder.assigner import Assigner, HighwayAssigner
-from mpcbuilder.commands import Command
+from mpcbuilder.commands import MPC_COMMANDS, Command
 from mpcbuilder.composer import Composer
 from mpcbuilder.jit_cache import StructureCache
+from mpcbuilder.menu import MenuEntry, Verdict, check_all
 from mpcbuilder.report import Feedback, SwitchStatus, Violation
 from mpcbuilder.scene import Observation
 from mpcbuilder.solvers.mppi import MPPI
@@ -76,6 +77,7 @@ def _ego_state(obs: Observation) -> dict[str, np.ndarray]:
 
 
 _SHARED: dict[tuple[Any, bool], StructureCache] = {}
+_MENU_CHECK = StructureCache(check_all, maxsize=32, name="feasibility_menu")
 
 
 def _step_cache(solve: Any, use_switcher: bool, size: int, shared: bool) -> StructureCache:
@@ -217,6 +219,44 @@ class MPCBuilder:
                     args = (self.solver.params, ocps[target], state, x0)
                 np.asarray(self._step(*args).u)
         return self.compilations - before
+
+    # ----- the feasibility menu (beyond the paper, opt-in) -------------------------------
+    def feasibility_menu(
+        self, obs: Observation, commands: tuple[Command, ...] = MPC_COMMANDS
+    ) -> tuple[MenuEntry, ...]:
+        """What each command would meet if the planner gave it now (no state changes).
+
+        Every command is resolved as :meth:`request` would (a repeat of the lane change
+        in progress continues it; a lane off the road is refused), its target OCP is
+        built from ``obs`` and checked as the switcher checks a target (eq. 15, with the
+        shifted previous solution), all in one compiled call.
+
+        Returns:
+          One :class:`mpcbuilder.menu.MenuEntry` per command, in order.
+        """
+        self._require_reset()
+        entries: list[MenuEntry | None] = []
+        checked: list[tuple[int, Task]] = []
+        for i, command in enumerate(commands):
+            if command.is_lane_change and self.continues(command, obs):
+                entries.append(MenuEntry(command, Verdict.CONTINUES))
+                continue
+            try:
+                task = resolve(command, self._task.lane, obs.n_lanes)
+            except TaskRefused as err:
+                entries.append(MenuEntry(command, Verdict.REFUSED, reason=str(err)))
+                continue
+            entries.append(None)
+            checked.append((i, task))
+        if checked:
+            ocps = tuple(self.composer(self.assigner.assign(t, obs)) for _, t in checked)
+            state = self._solver_state
+            results = _MENU_CHECK(ocps, _ego_state(obs), state.nominal, state.u_prev)
+            for (i, _), ocp, feas in zip(checked, ocps, results, strict=True):
+                violation = feas.violation(ocp)
+                verdict = Verdict.FEASIBLE if violation is None else Verdict.INFEASIBLE
+                entries[i] = MenuEntry(commands[i], verdict, violation)
+        return tuple(e for e in entries if e is not None)
 
     # ----- commands --------------------------------------------------------------------
     def continues(self, command: Command, obs: Observation) -> bool:

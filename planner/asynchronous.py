@@ -116,8 +116,13 @@ class AsyncPlanner:
                 {"failure": "internal", "reason": reason},
             )
 
-    def plan(self, observation: Observation, feedback: Feedback | None) -> Decision:
+    def plan(
+        self, observation: Observation, feedback: Feedback | None, menu: Any = None
+    ) -> Decision:
         """Adopt an arrived decision, or keep the current task; never blocks.
+
+        ``menu`` (MPC Builder's feasibility menu) goes to the wrapped planner with the
+        request it belongs to.
 
         Returns:
           The arrived decision, its ``info`` extended by ``age_s`` (wall-clock time since
@@ -138,7 +143,8 @@ class AsyncPlanner:
             return Decision(decision.command, decision.rationale, decision.fallback, info)
         if self._future is None:
             self._sent_wall, self._sent_sim = now, float(observation.time)
-            self._future = self._pool.submit(self.planner.plan, observation, feedback)
+            args = (observation, feedback) if menu is None else (observation, feedback, menu)
+            self._future = self._pool.submit(self.planner.plan, *args)
         self._pending_steps += 1
         waiting = now - self._sent_wall
         return Decision(

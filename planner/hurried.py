@@ -67,11 +67,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from mpcbuilder.commands import Command
 from mpcbuilder.envs.gaps import SAFE_LANE_CHANGE_GAP, LaneGaps, lane_gaps, unsafe_at_decision
+from mpcbuilder.menu import MenuEntry, Verdict
 from mpcbuilder.report import Feedback, SwitchStatus
 from mpcbuilder.scene import Observation
 from planner.base import Decision
@@ -176,11 +178,23 @@ class HurriedDriverPlanner:
             self._seed = int(seed)
         self._rng = np.random.default_rng(self._seed)
         self._mem = _Memory()
+        self._menu: dict[Command, MenuEntry] = {}
 
     # -- the decision ----------------------------------------------------------------------
 
-    def plan(self, observation: Observation, feedback: Feedback | None) -> Decision:
-        """Decide the next command from the scene and MPC Builder's feedback."""
+    def plan(
+        self,
+        observation: Observation,
+        feedback: Feedback | None,
+        menu: Sequence[MenuEntry] | None = None,
+    ) -> Decision:
+        """Decide the next command from the scene and MPC Builder's feedback.
+
+        With MPC Builder's feasibility menu (opt-in), rule 5's gap check is the menu's
+        verdict instead of the planner's own look at the gaps: a lane change it would
+        take is "open" when MPC Builder found it feasible; recklessness still applies.
+        """
+        self._menu = {e.command: e for e in menu} if menu else {}
         decision = self._decide(observation, feedback)
         mem = self._mem
         mem.last = decision
@@ -262,11 +276,17 @@ class HurriedDriverPlanner:
 
         # 5. Gap check, sometimes skipped.
         for v, _, command, target, gaps in options:
-            if gaps.is_safe(self.min_gap):
+            entry = self._menu.get(command)
+            if entry is not None:
+                is_open = entry.verdict is Verdict.FEASIBLE
+                why = "MPC Builder says it is feasible"
+            else:
+                is_open, why = gaps.is_safe(self.min_gap), "the gap is open"
+            if is_open:
                 return self._decision(
                     command,
                     f"Leader at {lead_speed:.0f} m/s; lane {target} looks faster "
-                    f"({v:.0f} m/s) and the gap is open ({gaps.min_gap:.0f} m): change.",
+                    f"({v:.0f} m/s) and {why} ({gaps.min_gap:.0f} m): change.",
                     lane,
                     target=target,
                     gaps=gaps,

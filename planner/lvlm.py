@@ -18,9 +18,11 @@ import copy
 import logging
 import re
 import time
+from collections.abc import Sequence
 from typing import Any
 
 from mpcbuilder.commands import Command
+from mpcbuilder.menu import MenuEntry
 from mpcbuilder.report import Feedback, SwitchStatus
 from mpcbuilder.scene import Observation
 from planner.accounting import EpisodeStats
@@ -145,12 +147,19 @@ class LVLMPlanner:
         ):
             self._current = self._previous
 
-    def plan(self, observation: Observation, feedback: Feedback | None) -> Decision:
+    def plan(
+        self,
+        observation: Observation,
+        feedback: Feedback | None,
+        menu: Sequence[MenuEntry] | None = None,
+    ) -> Decision:
         """Ask the model for the next task command.
 
         Args:
           observation: the current scene (its image is sent in vision mode).
           feedback: MPC Builder's feedback about the last command, or None.
+          menu: MPC Builder's feasibility menu for this decision (opt-in, beyond the
+            paper: :meth:`mpcbuilder.MPCBuilder.feasibility_menu`), shown in the prompt.
 
         Returns:
           The decision; ``info`` holds ``latency_s``, ``llm_latency_s``, ``retries``,
@@ -174,7 +183,7 @@ class LVLMPlanner:
             "completion_tokens": 0,
         }
         try:
-            result = self._ask(observation, feedback, info, start)
+            result = self._ask(observation, feedback, info, start, menu)
             info.update(
                 retries=info["retries"] + result.retries,
                 prompt_tokens=result.prompt_tokens,
@@ -217,7 +226,12 @@ class LVLMPlanner:
         self.stats.add(info)
         return Decision(reply.command, reply.reasoning, False, info)
 
-    def _build(self, observation: Observation, feedback: Feedback | None) -> list[dict]:
+    def _build(
+        self,
+        observation: Observation,
+        feedback: Feedback | None,
+        menu: Sequence[MenuEntry] | None = None,
+    ) -> list[dict]:
         prompt = self.prompt
         if self.text_only:
             if self._text_prompt is None:
@@ -225,7 +239,7 @@ class LVLMPlanner:
                 self._text_prompt = copy.copy(self.prompt)
                 self._text_prompt.vision = False
             prompt = self._text_prompt
-        return prompt.build(observation, feedback, self._memory)
+        return prompt.build(observation, feedback, self._memory, menu)
 
     def _ask(
         self,
@@ -233,10 +247,11 @@ class LVLMPlanner:
         feedback: Feedback | None,
         info: dict[str, Any],
         start: float,
+        menu: Sequence[MenuEntry] | None = None,
     ) -> ChatResult:
         """Send the decision's request; if the server cannot take images, once more
         without the image, at once and within the same deadline."""
-        messages = self._build(observation, feedback)
+        messages = self._build(observation, feedback, menu)
         info["image"] = isinstance(messages[-1]["content"], list)
         try:
             return self.backend.complete(
@@ -254,7 +269,7 @@ class LVLMPlanner:
             )
         info.update(image=False, image_unsupported=True)
         return self.backend.complete(
-            self._build(observation, feedback),
+            self._build(observation, feedback, menu),
             response_format=self._response_format,
             deadline_s=self._remaining(start),
         )

@@ -260,6 +260,14 @@ class PromptBuilder:
             return ""
         return self.templates.render("feedback", feedback=feedback.describe())
 
+    def menu_text(self, menu: Sequence[Any] | None) -> str:
+        """The feasibility menu (:meth:`mpcbuilder.MPCBuilder.feasibility_menu`), one
+        line per command of this planner's command set; "" without one."""
+        if not menu:
+            return ""
+        entries = "\n".join(f"- {e.describe()}" for e in menu if e.command in self.commands)
+        return self.templates.render("menu", entries=entries) if entries else ""
+
     def safety_text(self) -> str:
         if not self.safety:
             return ""
@@ -284,6 +292,7 @@ class PromptBuilder:
         feedback: Feedback | None,
         memory: Iterable[MemoryEntry],
         with_image: bool,
+        menu: Sequence[Any] | None = None,
     ) -> dict[str, str]:
         # Every section is offered to both layout templates, so a user's copy of
         # prefix.txt / user.txt can move any section from one message to the other.
@@ -294,6 +303,7 @@ class PromptBuilder:
             "image": self.templates.render("image") if with_image else "",
             "memory": self.memory_text(memory),
             "feedback": self.feedback_text(feedback),
+            "menu": self.menu_text(menu),
             "safety": self.safety_text(),
             "format": self.format_text(),
             "cot": self.templates.render("cot") if self.chain_of_thought else "",
@@ -329,6 +339,7 @@ class PromptBuilder:
         observation: Observation,
         feedback: Feedback | None = None,
         memory: Iterable[MemoryEntry] = (),
+        menu: Sequence[Any] | None = None,
     ) -> list[dict[str, Any]]:
         """The chat-completions ``messages`` for one planning step.
 
@@ -336,6 +347,7 @@ class PromptBuilder:
           observation: the current scene.
           feedback: MPC Builder's feedback about the last command, or None.
           memory: past decisions, oldest first.
+          menu: MPC Builder's feasibility menu (opt-in), or None.
 
         Returns:
           ``[system, user]`` messages. The system message holds what stays the same
@@ -345,7 +357,7 @@ class PromptBuilder:
           attached, else a string.
         """
         with_image = self.vision and observation.image is not None
-        sections = self._sections(observation, feedback, memory, with_image)
+        sections = self._sections(observation, feedback, memory, with_image, menu)
         text = self._layout("user", sections)
         system = {"role": "system", "content": self._layout("prefix", sections)}
         if not with_image:

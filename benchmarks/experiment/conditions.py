@@ -73,6 +73,8 @@ class Condition:
         takes its default for ``safety_instruction``.
       n_max: iOCP step limit of LVLM-MPCBuilder (0: reject infeasible switches at once).
       literal: Table I's literal costs (indicator-only penalty, Euclidean distance).
+      feasibility_menu: MPC Builder checks every command before each decision and the
+        planner sees the verdicts (beyond the paper; LVLM-MPCBuilder only).
     """
 
     name: str
@@ -82,6 +84,7 @@ class Condition:
     recklessness: float | None = None
     n_max: int = 50
     literal: bool = False
+    feasibility_menu: bool = False
 
 
 #: The paper's main setting (Table II).
@@ -103,7 +106,15 @@ LITERAL = Condition(
     literal=True,
 )
 
-CONDITIONS: dict[str, Condition] = {c.name: c for c in (MAIN, NO_SAFETY, NO_IOCP, LITERAL)}
+#: Beyond the paper: the planner decides with MPC Builder's feasibility menu in view.
+MENU = Condition(
+    "menu",
+    "MPC Builder's feasibility menu before each decision (beyond the paper)",
+    methods=("mpcbuilder",),
+    feasibility_menu=True,
+)
+
+CONDITIONS: dict[str, Condition] = {c.name: c for c in (MAIN, NO_SAFETY, NO_IOCP, LITERAL, MENU)}
 
 
 def sweep_condition(recklessness: float) -> Condition:
@@ -281,6 +292,8 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         # Without the switcher the iOCP limit is never read: leaving it out lets a
         # direct-solve episode be shared by conditions that differ only in n_max.
         out["n_max"] = int(condition.n_max)
+        if condition.feasibility_menu:  # only when on: the paper's keys stay as they were
+            out["menu"] = True
     return out
 
 
@@ -433,4 +446,5 @@ def make_loop_config(spec: EpisodeSpec) -> Any:
         pid_plan_period=PID_PLAN_PERIOD,
         max_steps=spec.max_steps,
         image_for_planner=scenario_key(spec)[1],
+        feasibility_menu=bool((spec.builder or {}).get("menu", False)),
     )

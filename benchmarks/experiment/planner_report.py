@@ -18,7 +18,7 @@ import numpy as np
 
 from benchmarks.experiment.conditions import METHOD_NAMES, METHODS
 
-__all__ = ["comparison_section", "planner_label", "planner_section"]
+__all__ = ["comparison_section", "menu_section", "planner_label", "planner_section"]
 
 
 def _row(*cells: Any) -> str:
@@ -94,6 +94,57 @@ def planner_section(groups: Mapping[tuple[str, str], Mapping[str, Any]]) -> list
         *lines,
         "",
     ]
+
+
+def menu_section(groups: Mapping[tuple[str, str], Mapping[str, Any]]) -> list[str]:
+    """LVLM-MPCBuilder with the feasibility menu next to without it (the main condition),
+    on the seeds both ran."""
+    menu = groups.get(("menu", "mpcbuilder"), {}).get("rows") or []
+    main = groups.get(("main", "mpcbuilder"), {}).get("rows") or []
+    seeds = {r["seed"] for r in menu} & {r["seed"] for r in main}
+    if not seeds:
+        return []
+    out = [
+        "## Beyond the paper: the feasibility menu",
+        "",
+        "Before each decision MPC Builder checks every command the planner may give (one "
+        "compiled call) and the prompt lists the verdicts; LVLM-MPCBuilder, same seeds "
+        f"({len(seeds)}), with and without it.",
+        "",
+        _row(
+            "",
+            "LC decisions",
+            "unsafe at decision",
+            "assisted / rejected",
+            "refused",
+            "safe LC",
+            "collisions",
+            "travel [m]",
+            "menu per decision",
+        ),
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for label, rows in (("without the menu (`main`)", main), ("with the menu (`menu`)", menu)):
+        rows = [r for r in rows if r["seed"] in seeds]
+        decisions = sum(r["lane_change_decisions"] for r in rows)
+        unsafe = sum(r["unsafe_lane_change_decisions"] for r in rows)
+        lc = sum(r["lane_changes_executed"] for r in rows)
+        safe = sum(r["safe_lane_changes"] for r in rows)
+        menu_ms = [r["menu_latency_ms"]["p50"] for r in rows if r.get("menu_latency_ms")]
+        out.append(
+            _row(
+                label,
+                decisions,
+                f"{unsafe} ({_pct(unsafe, decisions)})",
+                f"{sum(r['assisted'] for r in rows)} / {sum(r['rejected'] for r in rows)}",
+                sum(r.get("refused", 0) for r in rows),
+                f"{safe}/{lc} ({_pct(safe, lc)})",
+                sum(bool(r["collision"]) for r in rows),
+                f"{np.mean([r['travel_distance_m'] for r in rows]):.0f}",
+                f"{np.median(menu_ms):.2f} ms (p50)" if menu_ms else "–",
+            )
+        )
+    return out + [""]
 
 
 def _cells(rows: Sequence[Mapping[str, Any]]) -> list[str]:

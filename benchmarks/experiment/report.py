@@ -21,7 +21,11 @@ from benchmarks.experiment.conditions import (
     Condition,
     EpisodeSpec,
 )
-from benchmarks.experiment.planner_report import comparison_section, planner_section
+from benchmarks.experiment.planner_report import (
+    comparison_section,
+    menu_section,
+    planner_section,
+)
 from benchmarks.experiment.seeds import SEEDS
 from benchmarks.experiment.stats import Interval, bootstrap_ci, wilson
 
@@ -784,6 +788,7 @@ def render_report(
     if plots.get(SAFETY_PNG):
         out += [f"![success and safe-LC rate per method]({SAFETY_PNG})", ""]
     out += planner_section(groups)
+    out += menu_section(groups)
     mine = {m: groups[("main", m)]["rows"] for m in METHODS if ("main", m) in groups}
     out += comparison_section(mine, meta.get("compare") or {}, PAPER["table2"])
     if any(c.name == "no_safety" for c in conditions):

@@ -93,6 +93,7 @@ NON_OUTCOME_FIELDS = frozenset(
         "controller_latency_ms",
         "planner_latency_ms",
         "planner_stats",  # latency and retries of a live LLM
+        "menu_latency_ms",
         "compilations",
         "compile_s",
         "setup_s",

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.commands import Command
+from mpcbuilder.commands import MPC_COMMANDS, Command
 from mpcbuilder.envs.gaps import lane_gaps, unsafe_at_decision
 from mpcbuilder.envs.highway import HighwayAdapter, StepInfo
 from mpcbuilder.report import SwitchStatus
@@ -45,6 +45,10 @@ class LoopConfig:
       pid_plan_period: seconds between plans of the PID baseline (1.0).
       max_steps: stop after this many control steps (None: the scenario's full length).
       image_for_planner: render the BEV frame into the planner's observation.
+      feasibility_menu: before each decision, MPC Builder checks every command the
+        planner may give and passes the verdicts to ``planner.plan(obs, feedback,
+        menu=...)`` (beyond the paper, opt-in; ``"mpcbuilder"`` only; the planner must
+        take ``menu``).
     """
 
     method: str = "mpcbuilder"
@@ -52,10 +56,13 @@ class LoopConfig:
     pid_plan_period: float = 1.0
     max_steps: int | None = None
     image_for_planner: bool = False
+    feasibility_menu: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.feasibility_menu and self.method != "mpcbuilder":
+            raise ValueError("the feasibility menu is MPC Builder's: method 'mpcbuilder' only")
 
 
 @dataclasses.dataclass
@@ -148,7 +155,7 @@ def run_episode(
       The :class:`EpisodeLog`.
     """
     cfg = config if config is not None else LoopConfig()
-    _check_setup(adapter, builder, cfg)
+    _check_setup(adapter, builder, cfg, planner)
     t0 = time.perf_counter()
     obs = adapter.reset(seed)
     planner.reset(seed)
@@ -167,8 +174,13 @@ def run_episode(
         if plan_now:
             feedback = builder.feedback() if cfg.method == "mpcbuilder" else None
             seen = adapter.observe(image=True) if cfg.image_for_planner else obs
+            extra = {}
+            if cfg.feasibility_menu:
+                tm = time.perf_counter()
+                extra["menu"] = builder.feasibility_menu(obs, _commands_of(planner))
+                menu_s = time.perf_counter() - tm
             tp = time.perf_counter()
-            decision = planner.plan(seen, feedback)
+            decision = planner.plan(seen, feedback, **extra)
             latency = time.perf_counter() - tp
             command = decision.command
             relative_to = builder.task.lane if builder is not None else None
@@ -185,7 +197,7 @@ def run_episode(
                     fallback=decision.fallback,
                     unsafe_at_decision=new and unsafe_at_decision(obs, command, relative_to),
                     latency_s=latency,
-                    info=dict(decision.info),
+                    info=dict(decision.info, **({"menu_s": menu_s} if extra else {})),
                     continues=continues,
                 )
             )
@@ -224,7 +236,22 @@ def run_episode(
     return log
 
 
-def _check_setup(adapter: HighwayAdapter, builder: Any, cfg: LoopConfig) -> None:
+def _commands_of(planner: Any) -> tuple[Command, ...]:
+    commands = getattr(planner, "commands", None)
+    if commands is None:  # an AsyncPlanner wraps the one that has them
+        commands = getattr(getattr(planner, "planner", None), "commands", None)
+    return tuple(commands) if commands is not None else MPC_COMMANDS
+
+
+def _check_setup(adapter: HighwayAdapter, builder: Any, cfg: LoopConfig, planner: Any) -> None:
+    if cfg.feasibility_menu:
+        import inspect
+
+        if "menu" not in inspect.signature(planner.plan).parameters:
+            raise TypeError(
+                f"{type(planner).__name__}.plan takes no menu: the feasibility menu needs "
+                "a planner whose plan(observation, feedback, menu=None) reads it"
+            )
     discrete = adapter.config.discrete
     if cfg.method == "pid":
         if not discrete:

@@ -125,6 +125,9 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "planner_latency_ms": latency_percentiles_ms(
             np.array([d.latency_s for d in log.decisions])
         ),
+        "menu_latency_ms": latency_percentiles_ms(
+            np.array([d.info["menu_s"] for d in log.decisions if "menu_s" in d.info])
+        ),
         "wall_s": log.wall_s,
         "lane_change_events": events,
     }

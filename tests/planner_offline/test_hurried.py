@@ -178,3 +178,25 @@ def test_unsafe_at_decision_definition():
     assert not unsafe_at_decision(scene(1, [(1.0, 1, 25.0)]), Command.IDLE)
     # Relative to a given current lane (the controller's committed lane).
     assert not unsafe_at_decision(scene(1, [(-7.0, 0, 25.0)]), Command.LANE_LEFT, current_lane=2)
+
+
+def test_with_a_menu_the_gap_check_is_mpc_builders_verdict():
+    from mpcbuilder.menu import MenuEntry, Verdict
+    from mpcbuilder.report import Violation
+
+    closing = Violation("lane_change/gap[1]", "lane_change", 4, 1.5)
+    menu = (
+        MenuEntry(Command.LANE_LEFT, Verdict.INFEASIBLE, closing),
+        MenuEntry(Command.IDLE, Verdict.FEASIBLE),
+        MenuEntry(Command.LANE_RIGHT, Verdict.INFEASIBLE, closing),
+    )
+    careful = HurriedDriverPlanner(recklessness=0.0)
+    # The gaps look open to the planner, but MPC Builder says no: it waits.
+    assert careful.plan(SLOW_LEADER_LEFT_OPEN, None).command is Command.LANE_LEFT
+    careful.reset(0)
+    assert careful.plan(SLOW_LEADER_LEFT_OPEN, None, menu).command is Command.IDLE
+    # The gap looks tight to the planner, but MPC Builder finds the move feasible.
+    feasible = (MenuEntry(Command.LANE_LEFT, Verdict.FEASIBLE),) + menu[1:]
+    careful.reset(0)
+    decision = careful.plan(SLOW_LEADER_LEFT_TIGHT, None, feasible)
+    assert decision.command is Command.LANE_LEFT and "MPC Builder says" in decision.rationale

@@ -1,0 +1,78 @@
+"""Real, unscripted decisions of a language model, replayed bit for bit with no server.
+
+``tests/data/smollm2/`` holds what SmolLM2-135M-Instruct (the local planner's default
+model, served by llama.cpp on 127.0.0.1) answered in two 15 s episodes on seed 101 (the
+ego starts in lane 2): LVLM-MPCBuilder and LVLM2MPC, recorded with
+
+    python benchmarks/paper_table.py --planner local --seeds 101 \\
+        --methods mpcbuilder direct --steps 300 --record tests/data/smollm2 \\
+        --out runs/smollm2_short --workers 1 --minimal-warmup
+
+and the episodes' rows (``episodes.jsonl``) as that run wrote them. Replaying asks the
+recording for every prompt: a prompt that differs in one character (one observation off
+by 0.05 m, one token of the memory) is not in it, and the replay stops with
+``ReplayMissError``. So a replay that finishes has reproduced every decision, and its
+outcomes must be the recorded ones.
+
+What the model did there (the rows): it asked for LANE_LEFT at every decision. LVLM2MPC
+executed two lane changes into traffic and collided 3.6 s in; LVLM-MPCBuilder assisted
+one request, rejected two, aborted one lane change that turned infeasible, and drove the
+15 s without contact.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("highway_env")
+
+from benchmarks.experiment.conditions import MAIN, PlannerChoice, episode_specs  # noqa: E402
+from benchmarks.experiment.runner import RunSettings, run_experiment  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "smollm2"
+OUTCOMES = (
+    "success",
+    "collision",
+    "steps",
+    "planning_steps",
+    "planner_commands",
+    "planner_fallbacks",
+    "lane_change_decisions",
+    "unsafe_lane_change_decisions",
+    "lane_changes_executed",
+    "safe_lane_changes",
+    "assisted",
+    "rejected",
+    "refused",
+    "aborted",
+)
+
+
+def test_recorded_real_model_decisions_replay_bit_for_bit(tmp_path):
+    recorded = {}
+    for line in (DATA / "episodes.jsonl").read_text().splitlines():
+        row = json.loads(line)
+        recorded[row["method"]] = row
+    assert {r["planner"]["model"] for r in recorded.values()} == {"smollm2"}
+    choice = PlannerChoice(kind="replay", model="smollm2", vision=False, recording_dir=str(DATA))
+    specs = episode_specs([MAIN], [101], ["mpcbuilder", "direct"], 300, choice, 1024)
+    result = run_experiment(
+        specs,
+        tmp_path / "episodes.jsonl",
+        workers=1,
+        settings=RunSettings(warmup="minimal", code="replay-test"),
+        progress=False,
+    )
+    assert not result.failed, result.failed[0][1] if result.failed else ""
+    replayed = {r["method"]: r for r in result.rows.values()}
+    assert set(replayed) == {"mpcbuilder", "direct"}
+    for method, row in replayed.items():
+        want = recorded[method]
+        assert {k: row[k] for k in OUTCOMES} == {k: want[k] for k in OUTCOMES}, method
+        assert row["travel_distance_m"] == pytest.approx(want["travel_distance_m"], abs=1e-3)
+        assert row["planner_prompt_tokens"] == want["planner_prompt_tokens"]
+    # The claim the recording carries: the switcher kept the poor decisions safe.
+    assert recorded["direct"]["collision"] and not recorded["mpcbuilder"]["collision"]
