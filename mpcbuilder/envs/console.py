@@ -25,8 +25,8 @@ class _TqdmHandler(logging.Handler):
 def configure_logging(level: str = "warning") -> None:
     """Log at ``level`` (one of :data:`LOG_LEVELS`) to stderr, above any tqdm bars.
 
-    The third-party HTTP libraries' per-request INFO lines are kept at WARNING unless
-    ``level`` is ``"debug"``.
+    The third-party HTTP libraries' per-request INFO lines, and JAX's backend probing,
+    are kept at WARNING unless ``level`` is ``"debug"``.
 
     Raises:
       ValueError: for an unknown level.
@@ -42,5 +42,6 @@ def configure_logging(level: str = "warning") -> None:
     root.addHandler(handler)
     root.setLevel(name.upper())
     quiet = logging.DEBUG if name == "debug" else logging.WARNING
-    for noisy in ("httpx", "httpcore"):
+    # jax says at INFO that it found no TPU: true on every CPU machine, and no news.
+    for noisy in ("httpx", "httpcore", "jax._src.xla_bridge"):
         logging.getLogger(noisy).setLevel(quiet)
