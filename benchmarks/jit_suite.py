@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import machine
+from benchmarks.cases_batch import case_batch
 from benchmarks.peers import jax_fused, numbers, numpy_mppi, torch_mppi
 from benchmarks.problem import (
     HORIZON,
@@ -58,10 +59,11 @@ from benchmarks.problem import (
     varied_problem,
 )
 from mpcbuilder import MPPI, Penalty, check_feasibility, compiler, jit_cache
+from mpcbuilder import feasibility as feasibility_module
 from mpcbuilder import noise as mpcbuilder_noise
 from mpcbuilder._pytree import as_float
 from mpcbuilder.compiler import compiler_options
-from mpcbuilder.solvers.mppi import MPPIParams
+from mpcbuilder.solvers.mppi import NOISE_STD, MPPIParams
 
 LIBRARY = "mpcbuilder"
 PEERS = ("jax_fused", "numpy", "pytorch_mppi", "torch_compile")
@@ -76,6 +78,8 @@ CASES = (
     "scaling_n",
     "scaling_slots",
     "feasibility",
+    "iterations",
+    "batch",
     "builder",
     "shooting",
     "recompile",
@@ -620,6 +624,70 @@ def case_feasibility(ctx: Context) -> None:
             feasible=bool(run()),
         )
     )
+    # The public call as the README writes it, eagerly: compiled once per structure by
+    # check_feasibility's own StructureCache, so after the first call it costs a dispatch.
+    ctx.progress("check_feasibility, eager public call")
+    compilations = feasibility_module.CACHE.compilations
+    t0 = time.perf_counter()
+    check_feasibility(p.ocp, p.x0, prev, u_prev)
+    first_s = time.perf_counter() - t0
+
+    def eager() -> bool:
+        return bool(check_feasibility(p.ocp, p.x0, prev, u_prev).feasible)
+
+    ctx.rows.append(
+        _row(
+            ctx.case,
+            {"N": HORIZON, "slots": 6, "call": "eager"},
+            LIBRARY,
+            {"trace_s": None, "lower_s": None, "compile_s": first_s},
+            time_calls(eager, ctx.s),
+            feasible=eager(),
+            compilations=feasibility_module.CACHE.compilations - compilations,
+        )
+    )
+
+
+def case_iterations(ctx: Context) -> None:
+    """``MPPI(iterations=n)``: cost reached against updates per call, and the time it takes.
+
+    The paper's OCP from its start state at K = 1024, a fresh solver per n (so every row
+    starts from the same zero warm start and the same key); one call of n updates, the
+    cost of the returned nominal (``result.cost``, ``Σ C_k``) averaged over a few seeds.
+    """
+    p = paper_problem()
+    x0 = _host_x0(p.x0)
+    k = 1024
+    seeds = range(4 if ctx.s.quick else 8)
+    reached = []
+    for n in (1, 2, 4, 8):
+        ctx.progress(f"MPPI iterations={n}")
+        solver = MPPI(num_samples=k, iterations=n)
+        t0 = time.perf_counter()
+        solver.step(p.ocp, solver.init(p.ocp, 0), x0)[0].u.block_until_ready()
+        compile_s = time.perf_counter() - t0
+        costs = [float(solver.step(p.ocp, solver.init(p.ocp, seed), x0)[0].cost) for seed in seeds]
+        state = solver.init(p.ocp, 0)
+
+        def run(solver=solver, state=state) -> Any:
+            return solver.step(p.ocp, state, x0)[0].u.block_until_ready()
+
+        ctx.rows.append(
+            _row(
+                ctx.case,
+                {"K": k, "iterations": n},
+                LIBRARY,
+                {"trace_s": None, "lower_s": None, "compile_s": compile_s},
+                time_calls(run, ctx.s),
+                cost_mean=float(np.mean(costs)),
+                cost_min=float(np.min(costs)),
+            )
+        )
+        reached.append(f"{n}: {np.mean(costs):.1f} in {ctx.rows[-1]['median_ms']:.2f} ms")
+    ctx.notes.append(
+        f"iterations: K={k}, cost of the returned nominal (mean over {len(seeds)} seeds) "
+        "and median time per call, by updates per call: " + "; ".join(reached)
+    )
 
 
 def case_builder(ctx: Context) -> None:
@@ -761,7 +829,7 @@ def case_recompile(ctx: Context) -> None:
         problem, x0 = varied_problem(rng, slots)
         params = MPPIParams(
             temperature=float(rng.uniform(5.0, 20.0)),
-            noise_std=solver.params.noise_std * rng.uniform(0.8, 1.2, 2),
+            noise_std=np.asarray(NOISE_STD, np.float32) * rng.uniform(0.8, 1.2, 2),
             penalty=Penalty(mu=float(rng.uniform(50.0, 200.0))),
             num_samples=k,
         )
@@ -981,6 +1049,8 @@ CASE_FUNCS: dict[str, Callable[[Context], None]] = {
     "scaling_n": case_scaling_n,
     "scaling_slots": case_scaling_slots,
     "feasibility": case_feasibility,
+    "iterations": case_iterations,
+    "batch": case_batch,
     "builder": case_builder,
     "shooting": case_shooting,
     "recompile": case_recompile,

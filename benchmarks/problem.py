@@ -156,7 +156,7 @@ def paper_problem(
     parts = [KinematicBicycle(trig=trig), lane_change, ConstantSpeed(v_ref=V_REF)]
     if n_slots > 0:
         parts.append(_vehicles(scene))
-    ocp = OCP(parts, dt=DT, horizon=horizon)
+    ocp = OCP(parts, u_min=U_MIN, u_max=U_MAX, dt=DT, horizon=horizon)
     return Problem(ocp, ego_x0(), scene, gap_x, gap_v, horizon, DT)
 
 
@@ -216,7 +216,7 @@ def varied_problem(rng: np.random.Generator, n_slots: int = 6) -> tuple[Problem,
     parts = [KinematicBicycle(), lane_change, speed]
     if n_slots > 0:
         parts.append(_vehicles(scene))
-    ocp = OCP(parts, dt=DT, horizon=HORIZON)
+    ocp = OCP(parts, u_min=U_MIN, u_max=U_MAX, dt=DT, horizon=HORIZON)
     x0 = {
         "x": np.float32(rng.normal(0.0, 1.0)),
         "y": np.float32(rng.normal(0.0, 0.3)),

@@ -128,7 +128,8 @@ def closed_loop(solver, ocp: OCP, x0: dict[str, float], steps: int = STEPS) -> d
 def main(steps: int = STEPS, verbose: bool = True) -> dict[str, dict]:
     """Check the primitive, run both solvers, print and return what happened."""
     t0 = time.perf_counter()
-    checks = check_primitive(SpeedLimitZone())
+    # The zone reads x and v, which the bicycle owns: the battery composes it with one.
+    checks = check_primitive(SpeedLimitZone(), partners=[KinematicBicycle()])
     if verbose:
         print(f"conformance: {', '.join(checks)} passed ({time.perf_counter() - t0:.1f} s)")
     ocp = build_ocp()

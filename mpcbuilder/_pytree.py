@@ -75,10 +75,37 @@ def is_known_zero(value: Any) -> bool:
     return is_concrete(value) and not np.any(np.asarray(value))
 
 
+def owner_name(obj: Any) -> str:
+    """How an error message names ``obj``: its ``name`` if it has a str one, else its class."""
+    name = getattr(obj, "name", None)
+    cls = type(obj).__name__
+    return f"{cls} {name!r}" if isinstance(name, str) and name != cls else cls
+
+
 def convert_fields(obj: Any, floats: tuple[str, ...] = (), bools: tuple[str, ...] = ()) -> None:
-    """Convert the named fields of a frozen dataclass in place (for ``__post_init__``)."""
+    """Convert the named fields of a frozen dataclass in place (for ``__post_init__``).
+
+    Raises:
+      TypeError: a float field holds something that is not a number (a string, say),
+        naming the owner and the field.
+      ValueError: a concrete float field holds NaN. NaN is never a meaningful parameter
+        and would silently turn every sample cost into the same sentinel; ``inf`` is
+        allowed (Table I's ``brake_decel = inf``, unbounded inputs).
+    """
     for name in floats:
-        object.__setattr__(obj, name, as_float(getattr(obj, name)))
+        value = getattr(obj, name)
+        try:
+            if isinstance(value, (str, bytes)):  # as_float would pass it on unchanged
+                raise TypeError(type(value).__name__)
+            value = as_float(value)
+        except (TypeError, ValueError) as e:
+            raise TypeError(
+                f"{owner_name(obj)}.{name} must be a number or an array of numbers, "
+                f"got {value!r} ({type(value).__name__})"
+            ) from e
+        if isinstance(value, np.ndarray) and np.isnan(value).any():
+            raise ValueError(f"{owner_name(obj)}.{name} is NaN: {value.tolist()}")
+        object.__setattr__(obj, name, value)
     for name in bools:
         object.__setattr__(obj, name, as_bool(getattr(obj, name)))
 
@@ -87,6 +114,26 @@ def check_shape(owner: str, name: str, value: Any, shape: tuple[int, ...]) -> No
     """Raise a clear ValueError if a concrete leaf has the wrong shape (tracers pass)."""
     if is_concrete(value) and tuple(np.shape(value)) != tuple(shape):
         raise ValueError(f"{owner}.{name} must have shape {shape}, got {tuple(np.shape(value))}")
+
+
+def has_tracer(tree: Any) -> bool:
+    """True when any leaf of ``tree`` is a JAX tracer (the call runs inside a trace)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(tree))
+
+
+def per_input(owner: str, name: str, value: Any, n_u: int) -> Any:
+    """A per-input number checked against ``n_u`` inputs: a scalar (for every input) or
+    ``n_u`` values. Tracers pass unchecked.
+
+    Raises:
+      ValueError: ``value`` has another length, naming ``owner.name``.
+    """
+    if is_concrete(value) and np.ndim(value) != 0 and tuple(np.shape(value)) != (n_u,):
+        raise ValueError(
+            f"{owner}.{name} has shape {tuple(np.shape(value))}: give a scalar (used for "
+            f"every input) or one value per input, shape ({n_u},)"
+        )
+    return value
 
 
 def one_vector(tree: Any) -> tuple[Any, Any]:

@@ -10,7 +10,6 @@ and their iOCP pairs) are compiled once per process and kept in a bounded cache.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from typing import Any
 
@@ -24,7 +23,7 @@ from mpcbuilder.menu import MenuEntry, Verdict, check_all
 from mpcbuilder.report import Feedback, SwitchStatus, Violation
 from mpcbuilder.scene import Observation
 from mpcbuilder.solvers.mppi import MPPI
-from mpcbuilder.switcher import Mode, direct_step, switched_step
+from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult, ego_xy
 from mpcbuilder.tasks import Task, TaskRefused, resolve
 
 #: A lane change counts as completed once the ego is this close to the target centre [m].
@@ -76,23 +75,15 @@ def _ego_state(obs: Observation) -> dict[str, np.ndarray]:
     return dict(zip(("x", "y", "theta", "v"), obs.ego.astype(np.float32), strict=True))
 
 
-_SHARED: dict[tuple[Any, bool], StructureCache] = {}
 _MENU_CHECK = StructureCache(check_all, maxsize=32, name="feasibility_menu")
-
-
-def _step_cache(solve: Any, use_switcher: bool, size: int, shared: bool) -> StructureCache:
-    key = (solve, use_switcher)
-    if shared and key in _SHARED:
-        return _SHARED[key]
-    fn = functools.partial(switched_step if use_switcher else direct_step, solve)
-    cache = StructureCache(fn, maxsize=size, name="mpc_builder_step")
-    if shared:
-        _SHARED[key] = cache
-    return cache
 
 
 class MPCBuilder:
     """Assigner + Composer + Switcher + solver, stepping once per control period.
+
+    The switching itself (the check, Algorithm 2's decision and count, the fused solve) is
+    :attr:`switcher`, a :class:`mpcbuilder.switcher.Switcher`; the builder adds the tasks
+    around it: requests, lane-change completion and aborts, statistics, feedback.
 
     Args:
       solver: the sampling solver (default ``MPPI()``, K = 1024).
@@ -130,17 +121,21 @@ class MPCBuilder:
             )
         self.assigner = assigner if assigner is not None else HighwayAssigner()
         self.composer = composer if composer is not None else Composer()
-        self.n_max = int(n_max)
-        self.rho = np.asarray(rho, np.float32)
         self.use_switcher = use_switcher
-        self._step = _step_cache(type(self.solver).pure_step, use_switcher, cache_size, share_cache)
-        self._solver_state: Any = None
+        self.switcher = Switcher(
+            self.solver,
+            n_max=n_max,
+            rho=rho,
+            readout=ego_xy,
+            direct=not use_switcher,
+            cache_size=cache_size,
+            share_cache=share_cache,
+        )
+        self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()
         self._task: Task | None = None
         self._target: Task | None = None
         self._last_command: Command | None = None
-        self._n_iocp = 0
-        self._request_iocp = 0
         self._feedback: Feedback | None = None
 
     # ----- episode ---------------------------------------------------------------------
@@ -148,11 +143,10 @@ class MPCBuilder:
         """Start an episode: keep the ego's current lane, zero warm start."""
         self._task = self._target = Task.keep(obs.ego_lane)
         self._last_command = Command.IDLE
-        self._n_iocp = self._request_iocp = 0
         self._feedback = None
         self.stats = BuilderStats()
         ocp = self.composer(self.assigner.assign(self._task, obs))
-        self._solver_state = self.solver.init(ocp, key)
+        self._state = self.switcher.init(ocp, key)
 
     @property
     def task(self) -> Task:
@@ -167,9 +161,25 @@ class MPCBuilder:
         return self._target
 
     @property
+    def n_max(self) -> int:
+        """The iOCP step limit (the switcher's)."""
+        return self.switcher.n_max
+
+    @property
+    def rho(self) -> np.ndarray:
+        """``(rho_g, rho_h)`` of the iOCP penalty (the switcher's)."""
+        return self.switcher.rho
+
+    @property
     def compilations(self) -> int:
         """Compilations so far in this builder's (possibly shared) step cache."""
-        return self._step.compilations
+        return self.switcher.compilations
+
+    @property
+    def solver_state(self) -> Any:
+        """The solver's state after the last step (its nominal is what eq. 15 checks)."""
+        self._require_reset()
+        return self._state.solver
 
     def feedback(self) -> Feedback | None:
         """Feedback about the last command request, for the planner."""
@@ -201,23 +211,10 @@ class MPCBuilder:
             pairs = [(t, t) for t in (keep, change)]
         for scene in scenes:
             ocps = {t: self.composer(self.assigner.assign(t, scene)) for t in (keep, change)}
-            state = self.solver.init(ocps[keep], 0)
+            state = self.switcher.init(ocps[keep], 0)
             x0 = _ego_state(scene)
             for prev, target in pairs:
-                if self.use_switcher:
-                    args = (
-                        self.solver.params,
-                        ocps[prev],
-                        ocps[target],
-                        self.rho,
-                        state,
-                        np.int32(0),
-                        np.int32(self.n_max),
-                        x0,
-                    )
-                else:
-                    args = (self.solver.params, ocps[target], state, x0)
-                np.asarray(self._step(*args).u)
+                self.switcher.step(ocps[prev], ocps[target], state, x0)
         return self.compilations - before
 
     # ----- the feasibility menu (beyond the paper, opt-in) -------------------------------
@@ -250,7 +247,7 @@ class MPCBuilder:
             checked.append((i, task))
         if checked:
             ocps = tuple(self.composer(self.assigner.assign(t, obs)) for _, t in checked)
-            state = self._solver_state
+            state = self._state.solver
             results = _MENU_CHECK(ocps, _ego_state(obs), state.nominal, state.u_prev)
             for (i, _), ocp, feas in zip(checked, ocps, results, strict=True):
                 violation = feas.violation(ocp)
@@ -295,7 +292,7 @@ class MPCBuilder:
 
     def _retarget(self, task: Task) -> None:
         if task != self._target:
-            self._n_iocp = self._request_iocp = 0
+            self._state = self.switcher.retarget(self._state)
         self._target = task
 
     # ----- control ---------------------------------------------------------------------
@@ -313,32 +310,19 @@ class MPCBuilder:
             self.request(command, obs)
         x0 = _ego_state(obs)
         target_ocp = self.composer(self.assigner.assign(self._target, obs))
-        params = self.solver.params
-        if self.use_switcher:
-            # Most steps have no switch pending: then O_prev is O_target (same task, same
-            # observation), and assigning and composing it twice would only cost time.
-            same = self._task == self._target
-            prev_ocp = target_ocp if same else self.composer(self.assigner.assign(self._task, obs))
-            out = self._step(
-                params,
-                prev_ocp,
-                target_ocp,
-                self.rho,
-                self._solver_state,
-                np.int32(self._n_iocp),
-                np.int32(self.n_max),
-                x0,
-            )
-        else:
-            out = self._step(params, target_ocp, self._solver_state, x0)
-        u = np.asarray(out.u)  # the one host transfer that must wait for the solve
-        mode = Mode(int(out.mode))
-        self._solver_state = out.solver_state
-        feasible = bool(out.feasibility.feasible)
-        violation = None if feasible else out.feasibility.violation(target_ocp)
+        # Most steps have no switch pending: then O_prev is O_target (same task, same
+        # observation), and assigning and composing it twice would only cost time.
         switching = self._target != self._task
-        status = self._advance(mode, switching, violation)
-        if not feasible and not switching and self._executing_lane_change(obs):
+        if switching:
+            prev_ocp = self.composer(self.assigner.assign(self._task, obs))
+        else:
+            prev_ocp = target_ocp
+        res, self._state = self.switcher.step(
+            prev_ocp, target_ocp if switching else None, self._state, x0
+        )
+        u, violation = res.u, res.violation
+        status = self._advance(res)
+        if not res.feasible and not switching and self._executing_lane_change(obs):
             self._abort(violation)
         if self._task.is_lane_change and self._reached(self._task, obs):
             self.stats.completed += 1
@@ -348,45 +332,41 @@ class MPCBuilder:
             task=self._task,
             target=self._target,
             switching=self._target != self._task,
-            iocp_steps=self._n_iocp,
+            iocp_steps=self._state.n_iocp,
             violation=violation,
-            path=np.asarray(out.path),
-            cost=float(out.cost),
+            path=np.asarray(res.path),
+            cost=float(res.cost),
             latency_s=time.perf_counter() - t0,
         )
         return u, report
 
-    def _advance(self, mode: Mode, switching: bool, violation: Violation | None) -> SwitchStatus:
-        """Apply Algorithm 2's outcome to the task bookkeeping and the statistics."""
+    def _advance(self, res: SwitchResult) -> SwitchStatus:
+        """Apply the switcher's outcome to the task bookkeeping and the statistics (the
+        iOCP count is the switcher's: ``res.iocp_steps``, ``self._state.n_iocp``)."""
         command = self._target.command
-        if not self.use_switcher or mode is Mode.TARGET:
+        switching, steps, violation = res.switching, res.iocp_steps, res.violation
+        if res.mode is Mode.TARGET:  # always, in direct mode
             if switching and self._target.is_lane_change:
-                if self._request_iocp:
+                if steps:
                     self.stats.assisted += 1
                 else:
                     self.stats.accepted_directly += 1
             # Feedback is about the planner's last command: a switch the builder made on its
             # own (back to the origin lane after an abort) must not overwrite it.
             if (switching and command is self._last_command) or self._feedback is None:
-                self._feedback = Feedback(command, SwitchStatus.FEASIBLE, self._request_iocp)
+                self._feedback = Feedback(command, SwitchStatus.FEASIBLE, steps)
             self._task = self._target
-            self._n_iocp = self._request_iocp = 0
             return SwitchStatus.FEASIBLE
-        if mode is Mode.IOCP:
-            self._n_iocp += 1
-            self._request_iocp += 1
+        if res.mode is Mode.IOCP:
             if switching:
-                self._feedback = Feedback(
-                    command, SwitchStatus.ASSISTED, self._request_iocp, violation
-                )
+                self._feedback = Feedback(command, SwitchStatus.ASSISTED, steps, violation)
             return SwitchStatus.ASSISTED
         # Mode.PREV: rejected; revert so later steps do not retry until a new command.
         if switching:
             if self._target.is_lane_change:
                 self.stats.rejected += 1
-            self._feedback = Feedback(command, SwitchStatus.REJECTED, self._request_iocp, violation)
+            self._feedback = Feedback(command, SwitchStatus.REJECTED, steps, violation)
         self._target = self._task
-        self._n_iocp = self._request_iocp = 0
         return SwitchStatus.REJECTED
 
     def _executing_lane_change(self, obs: Observation) -> bool:
@@ -417,7 +397,7 @@ class MPCBuilder:
         self.stats.aborted += 1
         self._feedback = Feedback(task.command, SwitchStatus.REJECTED, 0, violation)
         self._task = self._target = Task.keep(task.origin)
-        self._n_iocp = self._request_iocp = 0
+        self._state = self.switcher.retarget(self._state)
 
     @staticmethod
     def _reached(task: Task, obs: Observation) -> bool:

@@ -38,6 +38,18 @@ class Composite(Primitive):
                 return p.input_names
         return None
 
+    @property
+    def input_bounds(self):  # type: ignore[override]
+        """The intersection of the boxes the members declare (None if none declares one)."""
+        boxes = [p.input_bounds for p in self.members if p.input_bounds is not None]
+        if not boxes:
+            return None
+        if len(boxes) == 1:
+            return boxes[0]
+        lo = tuple(max(vals) for vals in zip(*(b[0] for b in boxes), strict=True))
+        hi = tuple(min(vals) for vals in zip(*(b[1] for b in boxes), strict=True))
+        return lo, hi
+
     def parts(self) -> tuple[Primitive, ...]:
         return self.members
 
@@ -159,3 +171,14 @@ def _check(members: tuple[Primitive, ...]) -> None:
     inputs = {p.name: p.input_names for p in members if p.input_names is not None}
     if len(set(inputs.values())) > 1:
         raise CompositionError(f"primitives disagree on the input space: {inputs}")
+    for p in members:
+        box = p.input_bounds
+        if box is None:
+            continue
+        names = p.input_names
+        n_u = len(names) if names is not None else None
+        if len(box) != 2 or (n_u is not None and any(len(b) != n_u for b in box)):
+            raise CompositionError(
+                f"{p.name!r}.input_bounds must be (u_min, u_max) with one value per input "
+                f"of {names}, got {box!r}"
+            )

@@ -6,7 +6,7 @@ import dataclasses
 
 from mpcbuilder.assigner import Assignment
 from mpcbuilder.compose import compose
-from mpcbuilder.ocp import OCP, U_MAX, U_MIN
+from mpcbuilder.ocp import OCP
 from mpcbuilder.primitive import Primitive
 from mpcbuilder.primitives import KinematicBicycle
 
@@ -19,14 +19,15 @@ class Composer:
       ego: the ego-dynamics primitive, default highway-env's bicycle.
       horizon: N, default 20.
       dt: Δτ [s], default 0.05.
-      u_min, u_max: input bounds U.
+      u_min, u_max: input bounds U; default None: the box the ego model declares
+        (``KinematicBicycle``: highway-env's ``±5 m/s²``, ``±π/4 rad``).
     """
 
     ego: Primitive = dataclasses.field(default_factory=KinematicBicycle)
     horizon: int = 20
     dt: float = 0.05
-    u_min: tuple[float, ...] = U_MIN
-    u_max: tuple[float, ...] = U_MAX
+    u_min: tuple[float, ...] | None = None
+    u_max: tuple[float, ...] | None = None
 
     def __call__(self, assignment: Assignment) -> OCP:
         model = compose(self.ego, *assignment.primitives())

@@ -15,12 +15,12 @@ sums it over one input sequence and :meth:`OCP.mppi_costs` over K of them at onc
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from mpcbuilder._pytree import (
@@ -28,17 +28,16 @@ from mpcbuilder._pytree import (
     as_float,
     check_shape,
     convert_fields,
+    is_concrete,
     is_known_zero,
     one_vector,
     pytree_dataclass,
     static,
 )
 from mpcbuilder.compose import CompositionError, compose
-from mpcbuilder.primitive import Array, Primitive, Stage
+from mpcbuilder.primitive import U_MAX, U_MIN, Array, Primitive, Stage
 
-#: Default input bounds U for u = (a, delta): highway-env's ±5 m/s² and ±π/4 rad.
-U_MIN = (-5.0, -math.pi / 4)
-U_MAX = (5.0, math.pi / 4)
+__all__ = ["OCP", "Penalty", "Trajectory", "shift", "U_MIN", "U_MAX"]  # U_*: compatibility
 
 
 @pytree_dataclass
@@ -119,13 +118,20 @@ class OCP:
 
     Attributes:
       model: the composed primitive (any :class:`Primitive`; a tuple/list is composed).
-      u_min, u_max: input bounds U, default highway-env's ``(-5, -π/4)`` and ``(5, π/4)``.
-      dt: Δτ [s], default 0.05 (a traced number).
+      u_min, u_max: input bounds U, one value per input (a scalar is used for every
+        input). Default: the box the model's parts declare (``Primitive.input_bounds``;
+        the ``KinematicBicycle`` declares highway-env's ``(-5, -π/4)``, ``(5, π/4)``).
+        There is no library-wide default: a model that declares no bounds needs them.
+      dt: Δτ [s], default 0.05 (a traced number), must be positive.
       horizon: N, default 20 (static: it fixes the shapes).
 
     Raises:
       CompositionError: at construction, if the model reads a state that no part owns,
-        or the input bounds do not match the model's input space.
+        a part reads ``u`` without declaring ``input_names``, or the input bounds do not
+        match the model's input space.
+      ValueError: no bounds are given or declared, ``u_min > u_max`` for some input,
+        ``dt <= 0`` or non-finite, or ``horizon < 1``.
+      TypeError: a number is not a number (a string, say).
 
     Example:
       >>> from mpcbuilder.primitives import KinematicBicycle, LaneKeep, ConstantSpeed
@@ -137,35 +143,150 @@ class OCP:
     """
 
     model: Primitive
-    u_min: Array = U_MIN
-    u_max: Array = U_MAX
+    u_min: Array = None  # type: ignore[assignment]  # the model's declared bounds
+    u_max: Array = None  # type: ignore[assignment]
     dt: Array = 0.05
     horizon: int = static(20)
 
     def __post_init__(self) -> None:
         if isinstance(self.model, (tuple, list)):
             object.__setattr__(self, "model", compose(*self.model))
-        convert_fields(self, ("u_min", "u_max", "dt"))
         if not isinstance(self.model, Primitive):
+            convert_fields(self, ("u_min", "u_max", "dt"))
             return  # unflatten placeholder
-        if not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ValueError(f"horizon must be a positive int, got {self.horizon!r}")
-        missing = self.model.required_states()
+        model = self.model
+        names = model.input_names
+        missing = model.required_states()
         if missing:
             raise CompositionError(
                 f"states {sorted(missing)} are read but owned by no primitive of "
-                f"{self.model.name!r}; compose a primitive that owns them (e.g. KinematicBicycle)"
+                f"{model.name!r}; compose a primitive that owns them (e.g. KinematicBicycle)"
             )
-        names = self.model.input_names
+        if self.u_min is None or self.u_max is None:
+            box = model.input_bounds
+            if box is None:
+                raise ValueError(
+                    f"OCP of {model.name!r}: u_min and u_max are required, since no part "
+                    "declares input_bounds (see Primitive's docstring)"
+                )
+            if self.u_min is None:
+                object.__setattr__(self, "u_min", box[0])
+            if self.u_max is None:
+                object.__setattr__(self, "u_max", box[1])
+        convert_fields(self, ("u_min", "u_max", "dt"))
+        if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or self.horizon < 1:
+            raise ValueError(
+                f"OCP of {model.name!r}: horizon must be a positive int, got {self.horizon!r}"
+            )
+        self._check_numbers(names)
+        _check_input_use(self)
+
+    def _check_numbers(self, names: tuple[str, ...] | None) -> None:
+        """Host-side checks of the concrete numbers (tracers pass: the OCP may be built
+        inside ``jit``)."""
+        who = f"OCP of {self.model.name!r}"
+        if is_concrete(self.dt):
+            dt = np.asarray(self.dt)
+            if dt.shape != () or not np.isfinite(dt) or dt <= 0:
+                raise ValueError(f"{who}: dt must be a positive finite scalar, got {dt.tolist()}")
         n_u = len(names) if names is not None else None
-        if n_u is not None:
-            check_shape("OCP", "u_min", self.u_min, (n_u,))
-            check_shape("OCP", "u_max", self.u_max, (n_u,))
+        for field in ("u_min", "u_max"):
+            value = getattr(self, field)
+            if not is_concrete(value):
+                continue
+            if n_u is None:  # no declared input space: the bounds give its size
+                if np.ndim(value) != 1:
+                    raise ValueError(
+                        f"{who}: {field} must be a vector, one value per input, "
+                        f"got shape {np.shape(value)} (no part declares input_names)"
+                    )
+                n_u = int(np.shape(value)[0])
+            elif np.ndim(value) == 0:  # a scalar bound for every input
+                object.__setattr__(self, field, np.full((n_u,), value, np.float32))
+            got = tuple(np.shape(getattr(self, field)))
+            if got != (n_u,):
+                raise ValueError(
+                    f"OCP.{field} must have shape {(n_u,)}, one value per input "
+                    f"{self.input_names if names is not None else ''} of "
+                    f"{self.model.name!r}, got {got}"
+                )
+        lo, hi = self.u_min, self.u_max
+        if is_concrete(lo) and is_concrete(hi) and np.shape(lo) == np.shape(hi):
+            bad = np.flatnonzero(np.asarray(lo) > np.asarray(hi))
+            if bad.size:
+                i = int(bad[0])
+                label = names[i] if names is not None else f"u[{i}]"
+                raise ValueError(
+                    f"{who}: u_min > u_max for input {label!r} "
+                    f"({float(np.asarray(lo)[i])} > {float(np.asarray(hi)[i])})"
+                )
 
     # ----- structure -------------------------------------------------------------------
     @property
     def n_u(self) -> int:
         return int(jnp.shape(self.u_min)[0])
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """The model's declared input names, or ``u[0], u[1], ...`` if it declares none."""
+        names = self.model.input_names
+        return tuple(names) if names is not None else tuple(f"u[{i}]" for i in range(self.n_u))
+
+    def check_x0(self, x0: Mapping[str, Any], owner: str = "OCP", finite: bool = True) -> dict:
+        """``x0`` converted to float32 host arrays, checked on the host (microseconds).
+
+        For the public entry points (solvers, feasibility) before any compiled code runs,
+        so that a bad measurement is named instead of surfacing as a broadcasting error
+        inside ``jit`` or, worse, as a finite random-looking input. Tracers pass unchecked
+        (a caller inside ``jit`` checks its own inputs).
+
+        Args:
+          x0: the measured state, ``{name: value}`` (extra names are allowed: one physical
+            state serves every OCP).
+          owner: how the error messages name the caller (``"MPPI.step"``).
+          finite: refuse NaN and inf values.
+
+        Raises:
+          TypeError: ``x0`` is not a mapping, or a value is not a number.
+          ValueError: a value has a shape the state does not have, or is non-finite.
+        """
+        if not isinstance(x0, Mapping):
+            raise TypeError(f"{owner}: x0 must be a mapping {{state name: value}}, got {x0!r}")
+        shapes = _state_shapes(self)
+        out = {}
+        for name, value in x0.items():
+            try:
+                a = as_float(value)
+            except (TypeError, ValueError) as e:
+                raise TypeError(
+                    f"{owner}: x0[{name!r}] must be a number, got {value!r} "
+                    f"({type(value).__name__})"
+                ) from e
+            if not isinstance(a, (np.ndarray, jax.Array)):
+                raise TypeError(
+                    f"{owner}: x0[{name!r}] must be a number, got {value!r} "
+                    f"({type(value).__name__})"
+                )
+            if is_concrete(a):
+                shape = shapes.get(name)
+                if shape is not None:
+                    try:
+                        ok = np.broadcast_shapes(np.shape(a), shape) == shape
+                    except ValueError:
+                        ok = False
+                    if not ok:
+                        owner_p = _owner_of(self.model, name)
+                        raise ValueError(
+                            f"{owner}: x0[{name!r}] has shape {tuple(np.shape(a))}, but state "
+                            f"{name!r} of {owner_p!r} has shape {shape}"
+                        )
+                if finite and not np.isfinite(a).all():
+                    raise ValueError(
+                        f"{owner}: x0[{name!r}] is not finite ({np.asarray(a).tolist()}); "
+                        "refusing to plan from a NaN or inf measurement"
+                    )
+            out[name] = a
+        return out
 
     def state_spec(self) -> dict[str, tuple[int, ...]]:
         return self.model.state_spec()
@@ -402,6 +523,70 @@ class OCP:
         import dataclasses
 
         return dataclasses.replace(self, **changes)
+
+
+def _state_shapes(ocp: OCP) -> dict[str, tuple[int, ...]]:
+    """Declared shape per state name, also under the base name of prefixed (iOCP) states."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    for name, shape in ocp.state_spec().items():
+        shapes[name] = tuple(shape)
+        shapes.setdefault(name.rsplit("/", 1)[-1], tuple(shape))
+    return shapes
+
+
+def _owner_of(model: Primitive, state: str) -> str:
+    for p in model.parts():
+        spec = p.state_spec()
+        if state in spec or any(n.rsplit("/", 1)[-1] == state for n in spec):
+            return p.name
+    return model.name
+
+
+#: Structures whose use of ``u`` was checked (model treedef, n_u) -> None; bounded.
+_INPUT_USE_CHECKED: dict[Any, None] = {}
+
+
+def _check_input_use(ocp: OCP) -> None:
+    """Refuse a part that reads ``u`` or ``u_prev`` without declaring ``input_names``.
+
+    Traced once per model structure (a jaxpr dependency check of each undeclared part's
+    functions), then a dictionary lookup: the MPC Builder composes OCPs every step.
+    """
+    undeclared = [p for p in ocp.model.parts() if p.input_names is None]
+    if not undeclared:
+        return
+    key = (jax.tree.structure(ocp.model), ocp.n_u)
+    if key in _INPUT_USE_CHECKED:
+        return
+    spec = {**ocp.model.required_states(), **ocp.model.state_spec()}
+    x = {n: jnp.full(tuple(shape), 0.5, DTYPE) for n, shape in spec.items()}
+    t = jnp.zeros((), DTYPE)
+    dt = jnp.asarray(0.05, DTYPE)
+    for p in undeclared:
+
+        def outputs(u, up, p=p):
+            s = Stage(x, u, up, dict(x), t, dt)
+            return p.dynamics(x, u), p.cost(s), p.inequality(s), p.equality(s)
+
+        u = jnp.zeros((ocp.n_u,), DTYPE)
+        try:
+            jaxpr = jax.make_jaxpr(outputs)(u, u).jaxpr
+        except Exception as e:
+            raise CompositionError(
+                f"{p.name!r} cannot be evaluated with the OCP's {ocp.n_u} inputs: {e}"
+            ) from e
+        inputs = {id(v) for v in jaxpr.invars}
+        used = any(id(v) in inputs for eqn in jaxpr.eqns for v in eqn.invars)
+        used = used or any(id(v) in inputs for v in jaxpr.outvars)
+        if used:
+            raise CompositionError(
+                f"{p.name!r} reads the input u but declares no input_names: set the class "
+                f"attribute input_names (e.g. input_names = {ocp.input_names!r}) so that "
+                "composition can check it against the model's input space"
+            )
+    if len(_INPUT_USE_CHECKED) >= 1024:
+        _INPUT_USE_CHECKED.clear()
+    _INPUT_USE_CHECKED[key] = None
 
 
 def shift(us: Array) -> Array:

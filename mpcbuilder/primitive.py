@@ -1,11 +1,12 @@
 """The MPC primitive P = (X, f, J, g, h) of the paper (eq. 8) and what it sees per step.
 
 A primitive owns a (possibly empty) slice of the state, gives the dynamics of that slice
-under the shared input ``u = (a, delta)``, and contributes a stage cost ``J``, inequality
-constraints ``g <= 0`` and equality constraints ``h == 0``. Every function is evaluated per
-horizon step ``k`` on a :class:`Stage`, which gives access to the whole composite state, the
-input ``u_k``, the previous input ``u_{k-1}`` (for the rate terms of Table I) and the
-composite state derivative ``f(x_k, u_k)`` (for ``theta_dot``).
+under the shared input ``u`` (the highway primitives' ``u = (a, delta)``), and contributes
+a stage cost ``J``, inequality constraints ``g <= 0`` and equality constraints ``h == 0``.
+Every function is evaluated per horizon step ``k`` on a :class:`Stage`, which gives access
+to the whole composite state, the input ``u_k``, the previous input ``u_{k-1}`` (for the
+rate terms of Table I) and the composite state derivative ``f(x_k, u_k)`` (for
+``theta_dot``).
 
 Concrete primitives are frozen pytree dataclasses (see :mod:`mpcbuilder._pytree`): numbers
 are leaves, names and dimensions are static.
@@ -13,8 +14,9 @@ are leaves, names and dimensions are static.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +34,11 @@ Shape = tuple[int, ...]
 A, DELTA = 0, 1
 #: The shared input space of the highway primitives (house convention ``u = (a, delta)``).
 INPUTS = ("a", "delta")
+#: highway-env's actuator box for ``(a, delta)``: ±5 m/s² and ±π/4 rad. Declared by
+#: :class:`~mpcbuilder.primitives.KinematicBicycle` (``input_bounds``), not a default of
+#: :class:`~mpcbuilder.OCP`.
+U_MIN = (-5.0, -math.pi / 4)
+U_MAX = (5.0, math.pi / 4)
 
 
 class Stage(NamedTuple):
@@ -61,6 +68,26 @@ class Stage(NamedTuple):
         return (self.u - self.u_prev) / self.dt
 
 
+class MissingStateError(KeyError, ValueError):
+    """An initial state is neither in ``x0`` nor carried by its primitive.
+
+    A ``KeyError`` (what it always was) and a ``ValueError`` (what every other refusal of
+    a bad ``x0`` is)."""
+
+    def __str__(self) -> str:  # KeyError would print the message's repr
+        return str(self.args[0]) if self.args else ""
+
+
+def _missing_message(name: str, owner: str, x0: Mapping[str, Any]) -> str:
+    import difflib
+
+    base = name.rsplit("/", 1)[-1]
+    given = sorted(str(k) for k in x0)
+    msg = f"initial state {name!r} of {owner!r} missing: give it in x0 (x0 has {given}"
+    close = difflib.get_close_matches(base, given, n=1)
+    return msg + (f"; did you mean {close[0]!r}?)" if close else ")")
+
+
 class Primitive:
     """Base class of every MPC primitive.
 
@@ -68,10 +95,45 @@ class Primitive:
     what they contribute; the defaults describe the empty primitive (no state, zero cost, no
     constraints). Structure methods (``state_spec``, ``*_names``) must depend on static
     fields only, because they are evaluated at composition time, outside ``jit``.
+
+    **The input space.** There is no built-in input vector: ``u`` is whatever the
+    primitives of an OCP declare. A primitive that reads ``u`` or ``u_prev`` (in
+    ``dynamics``, ``cost``, ``inequality`` or ``equality``) must say which inputs it is
+    written for, as class attributes:
+
+    * ``input_names``: a tuple of names, one per entry of ``u``, e.g. ``("a", "delta")``
+      for the highway primitives or ``("torque",)`` for a pendulum. Every declaring part
+      of a composition must give the same tuple (else :class:`CompositionError`);
+      parts that never read ``u`` leave it ``None``. :class:`mpcbuilder.OCP` refuses a
+      model with a part that reads ``u`` without declaring it (checked once per
+      structure by tracing the part), so a primitive written for ``(a, delta)`` cannot be
+      composed with a one-input model by accident.
+    * ``input_bounds``: optionally ``(u_min, u_max)``, the box the model's actuators allow
+      (the :class:`~mpcbuilder.primitives.KinematicBicycle` declares highway-env's
+      ``±5 m/s²`` and ``±π/4 rad``). An OCP without explicit bounds uses the intersection
+      of the declared boxes, and refuses to be built when no part declares any.
+
+    Example:
+      >>> from mpcbuilder._pytree import pytree_dataclass, static
+      >>> @pytree_dataclass
+      ... class Pendulum(Primitive):
+      ...     name: str = static("pendulum")
+      ...     input_names = ("torque",)
+      ...     input_bounds = ((-2.0,), (2.0,))
+      ...     def state_spec(self):
+      ...         return {"phi": (), "omega": ()}
+      ...     def dynamics(self, x, u):
+      ...         return {"phi": x["omega"], "omega": -9.81 * jnp.sin(x["phi"]) + u[0]}
+      >>> from mpcbuilder import OCP
+      >>> OCP(Pendulum()).n_u
+      1
     """
 
-    #: Names of the inputs the primitive is written for, or None if it does not care.
+    #: Names of the inputs the primitive is written for (one per entry of ``u``), or None
+    #: if it never reads ``u``. See the class docstring.
     input_names: ClassVar[tuple[str, ...] | None] = None
+    #: ``(u_min, u_max)`` the model's actuators allow, one value per input, or None.
+    input_bounds: ClassVar[tuple[tuple[float, ...], tuple[float, ...]] | None] = None
 
     # ----- structure (static) -------------------------------------------------------
     def state_spec(self) -> dict[str, Shape]:
@@ -117,7 +179,7 @@ class Primitive:
             elif name in own:
                 out[name] = own[name]
             else:
-                raise KeyError(f"initial state {name!r} of {self.name!r} missing: give it in x0")
+                raise MissingStateError(_missing_message(name, self.name, x0))
         return out
 
     def dynamics(self, x: State, u: Array) -> dict[str, Array]:

@@ -28,6 +28,10 @@ class Observation:
       lane_centers: y of each lane centre [m], lane 0 first (the leftmost).
       lane_width: lane width [m].
       image: optional bird's-eye-view RGB frame ``(H, W, 3)`` uint8 for a vision planner.
+
+    Raises:
+      ValueError: a field has the wrong shape, or a number is NaN or infinite (naming
+        the field and the entry): a controller must not plan from a broken measurement.
     """
 
     time: float
@@ -45,6 +49,21 @@ class Observation:
         lanes = np.asarray(self.lane_centers, dtype=np.float64).reshape(-1)
         if lanes.size == 0:
             raise ValueError("an observation needs at least one lane")
+        for name, value in (
+            ("time", np.asarray(self.time, dtype=np.float64)),
+            ("ego", ego),
+            ("vehicles", veh),
+            ("lane_centers", lanes),
+            ("lane_width", np.asarray(self.lane_width, dtype=np.float64)),
+        ):
+            if np.isfinite(value).all():
+                continue
+            bad = np.argwhere(~np.isfinite(np.atleast_1d(value)))[0]
+            where = f"[{', '.join(str(int(i)) for i in bad)}]" if value.ndim else ""
+            raise ValueError(
+                f"Observation.{name}{where} is not finite ({np.atleast_1d(value)[tuple(bad)]}); "
+                "refusing a NaN or inf measurement"
+            )
         object.__setattr__(self, "ego", ego)
         object.__setattr__(self, "vehicles", veh)
         object.__setattr__(self, "lane_centers", lanes)

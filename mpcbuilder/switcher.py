@@ -6,26 +6,32 @@ Algorithm 2, per control step, for the commanded OCP ``O_task`` and the previous
 2. else if ``n_iOCP < n_max``: solve ``iOCP(O_prev, O_task)``, ``n_iOCP += 1``;
 3. else: solve ``O_prev``, ``n_iOCP = 0``, the command is rejected.
 
-:func:`switch` is that decision as a pure function. :func:`switched_step` runs the
-feasibility check, the decision and the chosen solve in one compiled program (the three
-solves are the branches of a ``lax.switch``, of which only one executes), so a control
-step has one dispatch and no host round-trip between check and solve.
+:class:`Switcher` is the public object: it works on any two OCPs of one input space (no
+lanes, no commands) and keeps the iOCP count. Underneath, :func:`switch` is the decision
+as a pure function and :func:`switched_step` runs the feasibility check, the decision and
+the chosen solve in one compiled program (the three solves are the branches of a
+``lax.switch``, of which only one executes), so a control step has one dispatch and no
+host round-trip between check and solve.
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from mpcbuilder._pytree import one_vector
+from mpcbuilder._pytree import as_float, one_vector
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.iocp import PREV, iocp
+from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Trajectory
-from mpcbuilder.primitive import Array
+from mpcbuilder.primitive import Array, State
+from mpcbuilder.report import Violation
 
 
 class Mode(enum.IntEnum):
@@ -46,26 +52,47 @@ def switch(feasible: Any, n_iocp: Any, n_max: Any) -> tuple[Any, Any]:
     return mode, jnp.where(mode == Mode.IOCP, n_iocp + 1, 0)
 
 
+#: Reads what a caller wants to see of the solved OCP's predicted states (see :class:`Switcher`).
+Readout = Callable[[State], Any]
+
+
+def prev_view(states: State) -> dict[str, Array]:
+    """An iOCP's states as ``O_prev`` names them (its ``A/`` copy, prefix removed)."""
+    n = len(PREV)
+    return {k[n:]: v for k, v in states.items() if k.startswith(PREV)}
+
+
+def ego_xy(states: State) -> Array:
+    """Predicted ego ``(x, y)`` per stage, ``(N + 1, 2)``: the MPC Builder's readout."""
+    return jnp.stack([states["x"], states["y"]], axis=-1)
+
+
 def ego_path(traj: Trajectory) -> Array:
-    """Predicted ego ``(x, y)`` per stage, ``(N + 1, 2)``; for an iOCP, copy A's."""
+    """:func:`ego_xy` of a trajectory; for an iOCP, of its copy of ``O_prev``."""
     s = traj.states
-    key_x, key_y = ("x", "y") if "x" in s else (PREV + "x", PREV + "y")
-    return jnp.stack([s[key_x], s[key_y]], axis=-1)
+    return ego_xy(s if "x" in s else prev_view(s))
 
 
 class SwitchedStep(NamedTuple):
-    """Outputs of one fused switcher step (device arrays)."""
+    """Outputs of one fused switcher step (device arrays).
+
+    ``path`` is the readout of the solved OCP's predicted states (None without one).
+    """
 
     u: Array
     mode: Array
     n_iocp: Array
     feasibility: Feasibility
-    path: Array
+    path: Any
     cost: Array
     solver_state: Any
 
 
 SolverStep = Callable[[Any, OCP, Any, Mapping[str, Any]], tuple[Any, Any]]
+
+
+def _identity(states: State) -> State:
+    return states
 
 
 def switched_step(
@@ -78,6 +105,8 @@ def switched_step(
     n_iocp: Array,
     n_max: Array,
     x0: Mapping[str, Any],
+    *,
+    readout: Readout | None = ego_xy,
 ) -> SwitchedStep:
     """Feasibility check of ``target``, Algorithm 2, and the chosen solve (pure).
 
@@ -90,6 +119,9 @@ def switched_step(
       solver_state: carries the previous optimal inputs used by the feasibility check.
       n_iocp, n_max: consecutive iOCP count and its limit.
       x0: measured state.
+      readout: maps the solved OCP's predicted states to ``path`` (for the iOCP, the
+        states of its ``O_prev`` copy, :func:`prev_view`); its output must have one
+        structure for all three OCPs. None: ``path`` is None.
     """
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
     mode, n_next = switch(feas.feasible, n_iocp, n_max)
@@ -98,25 +130,32 @@ def switched_step(
     # The iOCP is built inside its branch, from the same numbers as the other two.
     numbers, unravel = one_vector((params, prev, target, rho, x0))
     candidates = (
-        lambda prev, target, rho: target,
-        lambda prev, target, rho: iocp(prev, target, rho[0], rho[1]),
-        lambda prev, target, rho: prev,
+        (lambda prev, target, rho: target, _identity),
+        (lambda prev, target, rho: iocp(prev, target, rho[0], rho[1]), prev_view),
+        (lambda prev, target, rho: prev, _identity),
     )
 
-    def branch(make_ocp):
+    def branch(make_ocp, view):
         def run():
             p, prev_, target_, rho_, x = unravel(numbers)
             result, state = solver_step(p, make_ocp(prev_, target_, rho_), solver_state, x)
-            return result.u, ego_path(result.trajectory), result.cost, state
+            path = None if readout is None else readout(view(result.trajectory.states))
+            return result.u, path, result.cost, state
 
         return run
 
-    u, path, cost, state = jax.lax.switch(mode, [branch(make) for make in candidates])
+    u, path, cost, state = jax.lax.switch(mode, [branch(*c) for c in candidates])
     return SwitchedStep(u, mode, n_next, feas, path, cost, state)
 
 
 def direct_step(
-    solver_step: SolverStep, params: Any, target: OCP, solver_state: Any, x0: Mapping[str, Any]
+    solver_step: SolverStep,
+    params: Any,
+    target: OCP,
+    solver_state: Any,
+    x0: Mapping[str, Any],
+    *,
+    readout: Readout | None = ego_xy,
 ) -> SwitchedStep:
     """Solve ``target`` with no check and no iOCP (the LVLM2MPC baseline), same outputs.
 
@@ -124,5 +163,214 @@ def direct_step(
     """
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
     result, state = solver_step(params, target, solver_state, x0)
+    path = None if readout is None else readout(result.trajectory.states)
     zero = jnp.zeros((), jnp.int32)
-    return SwitchedStep(result.u, zero, zero, feas, ego_path(result.trajectory), result.cost, state)
+    return SwitchedStep(result.u, zero, zero, feas, path, result.cost, state)
+
+
+# ----- the public object -------------------------------------------------------------------
+class SwitcherState(NamedTuple):
+    """What a :class:`Switcher` carries between control steps.
+
+    Attributes:
+      solver: the solver's state (its nominal input sequence is what eq. 15 checks).
+      n_iocp: Algorithm 2's consecutive iOCP count ``n_iOCP`` (a host int).
+    """
+
+    solver: Any
+    n_iocp: int = 0
+
+
+class SwitchResult(NamedTuple):
+    """What one :meth:`Switcher.step` did.
+
+    Attributes:
+      u: the input to apply now (NumPy).
+      mode: which OCP was solved: ``Mode.TARGET``, ``Mode.IOCP`` or ``Mode.PREV``.
+      switching: a switch was pending this step (a target other than ``prev`` was given).
+      accepted: the switch completed: the target was feasible and solved; from the next
+        step on it is the caller's ``prev``.
+      rejected: the switch was given up after ``n_max`` iOCP steps; ``prev`` was solved and
+        stays ``prev``: drop the target (pass None) or ask again later.
+      iocp_steps: iOCP steps of this switch so far, this one included; on acceptance or
+        rejection, how many it took (the state's count is then back at 0).
+      feasible: the target (``prev`` when no switch was pending) passed the check.
+      violation: the structured reason it did not (None when feasible).
+      feasibility: the check's arrays.
+      path: the readout of the solved OCP's prediction (None without a readout).
+      cost: the solver's cost of its new nominal sequence (device scalar).
+    """
+
+    u: np.ndarray
+    mode: Mode
+    switching: bool
+    accepted: bool
+    rejected: bool
+    iocp_steps: int
+    feasible: bool
+    violation: Violation | None
+    feasibility: Feasibility
+    path: Any
+    cost: Any
+
+
+_SHARED: dict[tuple[Any, bool, Any], StructureCache] = {}
+
+
+def _step_cache(
+    solve: SolverStep, direct: bool, readout: Readout | None, size: int, shared: bool
+) -> StructureCache:
+    key = (solve, direct, readout)
+    if shared and key in _SHARED:
+        return _SHARED[key]
+    fn = functools.partial(direct_step if direct else switched_step, solve, readout=readout)
+    cache = StructureCache(fn, maxsize=size, name="switcher_step")
+    if shared:
+        _SHARED[key] = cache
+    return cache
+
+
+class Switcher:
+    """Algorithm 2 on any two OCPs of yours: check the target, assist it, or reject it.
+
+    Each :meth:`step` checks the target OCP with the shifted previous solution (eq. 15)
+    and solves the target when it is feasible, else ``iOCP(prev, target)`` while fewer
+    than ``n_max`` iOCP steps ran in a row, else ``prev`` (the switch is rejected). The
+    check, the decision and the chosen solve are one compiled program per structure: one
+    dispatch and one host transfer per control step. The object keeps the count; the
+    caller keeps the OCPs, and builds both from the current numbers every step (an
+    ``O_prev`` kept from an earlier step carries stale numbers: obstacle positions,
+    references). After ``result.accepted`` the target is the new ``prev``; after
+    ``result.rejected`` the object is back on ``prev``, and the caller is told so.
+
+    Args:
+      solver: ``MPPI`` or ``Shooting`` (any object with ``params``, ``init`` and a pure
+        ``pure_step``); its result must carry a predicted trajectory and cost (MPPI:
+        ``predict=True``) when ``readout`` is given.
+      n_max: iOCP steps before a switch is rejected (paper: 50); 0 rejects at once.
+      rho: ``(rho_g, rho_h)`` of the iOCP penalty.
+      readout: maps the solved OCP's predicted states to ``result.path`` (for the iOCP,
+        its copy of ``O_prev``'s states, under ``O_prev``'s names); it must give one
+        structure for all three OCPs. None (default): no path.
+      direct: solve the target as it is, no iOCP, never reject (a baseline without the
+        switcher); the check is still reported.
+      cache_size: compiled structures kept.
+      share_cache: share compiled steps with every switcher of this process with the same
+        solver type, ``direct`` and ``readout`` (a structure then compiles once per
+        process).
+
+    Example (a cart heading for p = 3 at 2 m/s is given a 1 m/s speed limit):
+      >>> import jax
+      >>> from mpcbuilder import OCP, MPPI, Primitive, convert_fields, pytree_dataclass, static
+      >>> @pytree_dataclass
+      ... class Cart(Primitive):  # a unit mass on a line, u = (force,)
+      ...     goal: jax.Array = 0.0
+      ...     v_max: jax.Array = 10.0
+      ...     name: str = static("cart")
+      ...     input_names = ("force",)
+      ...     def __post_init__(self): convert_fields(self, ("goal", "v_max"))
+      ...     def state_spec(self): return {"p": (), "v": ()}
+      ...     def dynamics(self, x, u): return {"p": x["v"], "v": u[0]}
+      ...     def cost(self, s): return (s.x["p"] - self.goal) ** 2
+      ...     def inequality_names(self): return ("v_max",)
+      ...     def inequality(self, s): return jax.numpy.abs(s.x["v"])[None] - self.v_max
+      >>> def task(goal, v_max):  # both OCPs are rebuilt like this every step
+      ...     return OCP(Cart(goal=goal, v_max=v_max), u_min=(-2.0,), u_max=(2.0,), dt=0.1)
+      >>> switcher = Switcher(MPPI(num_samples=256, noise_std=(1.0,)), n_max=30, rho=(30, 30))
+      >>> state = switcher.init(task(3.0, 5.0))
+      >>> x0 = {"p": 0.0, "v": 2.0}
+      >>> result, state = switcher.step(task(3.0, 5.0), task(3.0, 1.0), state, x0)
+      >>> result.mode.name, result.switching, state.n_iocp, result.violation.constraint
+      ('IOCP', True, 1, 'v_max')
+      >>> while result.mode is Mode.IOCP:  # the iOCP slows the cart down under the limit
+      ...     x0 = {"p": x0["p"] + 0.1 * x0["v"], "v": x0["v"] + 0.1 * float(result.u[0])}
+      ...     result, state = switcher.step(task(3.0, 5.0), task(3.0, 1.0), state, x0)
+      >>> result.accepted, result.iocp_steps > 1, state.n_iocp, abs(x0["v"]) <= 1.0
+      (True, True, 0, True)
+    """
+
+    def __init__(
+        self,
+        solver: Any,
+        n_max: int = 50,
+        rho: tuple[float, float] = (3.0, 3.0),
+        readout: Readout | None = None,
+        direct: bool = False,
+        cache_size: int = 32,
+        share_cache: bool = False,
+    ):
+        if readout is not None and getattr(solver.params, "predict", True) is False:
+            raise ValueError("a readout needs the solver's predicted trajectory: predict=True")
+        if int(n_max) < 0:
+            raise ValueError(f"n_max must be >= 0, got {n_max}")
+        self.solver = solver
+        self.n_max = int(n_max)
+        self.rho = np.asarray(rho, np.float32)
+        self.readout = readout
+        self.direct = bool(direct)
+        pure = type(solver).pure_step
+        self._step = _step_cache(pure, self.direct, readout, cache_size, share_cache)
+
+    @property
+    def compilations(self) -> int:
+        """Compilations so far in this switcher's (possibly shared) step cache."""
+        return self._step.compilations
+
+    def init(self, ocp: OCP, key: Any = 0) -> SwitcherState:
+        """A fresh state: the solver's initial state for ``ocp``, no iOCP steps."""
+        return SwitcherState(self.solver.init(ocp, key), 0)
+
+    @staticmethod
+    def retarget(state: SwitcherState) -> SwitcherState:
+        """The state for a new target (another task than the one pending): the count of
+        consecutive iOCP steps belongs to one switch, so it starts again at 0."""
+        return state._replace(n_iocp=0)
+
+    def step(
+        self,
+        prev: OCP,
+        target: OCP | None,
+        state: SwitcherState,
+        x0: Mapping[str, Any],
+    ) -> tuple[SwitchResult, SwitcherState]:
+        """One control step of Algorithm 2.
+
+        Args:
+          prev: ``O_prev``, the OCP being executed, built from the current numbers.
+          target: ``O_task``, the commanded OCP, from the current numbers; None (or
+            ``prev`` itself) when no switch is pending: ``prev`` is then checked and
+            solved as the target (and, if it turned infeasible, assisted by
+            ``iOCP(prev, prev)``, as Algorithm 2 does).
+          state: from :meth:`init` or the previous step.
+          x0: the measured state.
+
+        Returns:
+          ``(result, state)``; see :class:`SwitchResult` for what the caller does next.
+        """
+        switching = target is not None and target is not prev
+        target = prev if target is None else target
+        x0 = {k: as_float(v) for k, v in x0.items()}
+        params = self.solver.params
+        if self.direct:
+            out = self._step(params, target, state.solver, x0)
+        else:
+            n, n_max = np.int32(state.n_iocp), np.int32(self.n_max)
+            out = self._step(params, prev, target, self.rho, state.solver, n, n_max, x0)
+        u = np.asarray(out.u)  # the one host transfer that must wait for the solve
+        mode = Mode(int(out.mode))
+        feasible = bool(out.feasibility.feasible)
+        n_next = state.n_iocp + 1 if mode is Mode.IOCP else 0  # as switch() computed it
+        result = SwitchResult(
+            u=u,
+            mode=mode,
+            switching=switching,
+            accepted=switching and mode is Mode.TARGET,
+            rejected=switching and mode is Mode.PREV,
+            iocp_steps=n_next if mode is Mode.IOCP else state.n_iocp,
+            feasible=feasible,
+            violation=None if feasible else out.feasibility.violation(target),
+            feasibility=out.feasibility,
+            path=out.path,
+            cost=out.cost,
+        )
+        return result, SwitcherState(out.solver_state, n_next)

@@ -17,12 +17,18 @@ Run all of them with :func:`check_primitive`, or one at a time with :func:`run_c
   does not branch in Python on a traced number);
 * ``gradients``: outputs have finite gradients in the state and inputs (the shooting
   solver differentiates through every primitive);
-* ``compose``: composed with a :class:`~mpcbuilder.primitives.KinematicBicycle` (unless
-  it owns the ego states itself) it makes a valid :class:`~mpcbuilder.OCP` whose compiled
-  rollout and MPPI cost have the right shapes and are finite.
+* ``compose``: composed with the caller's ``partners`` (none by default) it makes a
+  valid :class:`~mpcbuilder.OCP` whose compiled rollout and MPPI cost have the right
+  shapes and are finite. A primitive that reads states it does not own (``LaneKeep``
+  reads the ego's ``y``, ``theta``, ``v``) fails it unless ``partners`` own them: the
+  battery never adds a hidden model.
 
-The test stage is built from a default state (see :func:`default_state`) that covers
-every state the composite owns or reads, which the caller may override in part.
+Nothing here assumes the highway: the input space is the one the model declares
+(``input_names``; one input if nothing declares any), the bounds of the ``compose``
+check are the caller's ``u_min``/``u_max``, else the model's ``input_bounds``, else a
+box of ``±1`` around the test input. The test stage is built from a default state (see
+:func:`default_state`) that covers every state the composite owns or reads, which the
+caller may override in part; derivatives of states no part integrates are zero.
 """
 
 from __future__ import annotations
@@ -40,7 +46,6 @@ from mpcbuilder._pytree import DTYPE
 from mpcbuilder.compose import compose
 from mpcbuilder.ocp import OCP
 from mpcbuilder.primitive import INPUTS, Array, Primitive, Stage
-from mpcbuilder.primitives import KinematicBicycle
 
 #: Default values of the ego states in the test stage: slightly off the lane centre,
 #: slightly yawed, at highway speed, so no term of a built-in cost is trivially zero.
@@ -78,12 +83,15 @@ class Case:
       model: the composite ``partners ⊕ primitive`` that supplies the state and ``dx``.
       stage: the test stage (composite state, inputs, derivative, ``t``, ``dt``).
       horizon: the horizon of the OCP built by the ``compose`` check.
+      u_min, u_max: the input bounds of that OCP (None: the model's declared ones).
     """
 
     primitive: Primitive
     model: Primitive
     stage: Stage
     horizon: int
+    u_min: Any = None
+    u_max: Any = None
 
 
 def _name(p: Any) -> str:
@@ -139,7 +147,9 @@ def default_inputs(model: Primitive, u: Any = None, u_prev: Any = None) -> tuple
       >>> default_inputs(KinematicBicycle())[0].shape
       (2,)
     """
-    names = model.input_names or INPUTS
+    names = model.input_names
+    if names is None:  # nothing reads u: one input, or as many as the caller gives
+        names = ("u",) if u is None else tuple(f"u[{i}]" for i in range(np.size(u)))
     if tuple(names) == INPUTS:
         u0, up0 = TEST_INPUT, TEST_INPUT_PREV
     else:
@@ -159,23 +169,25 @@ def make_case(
     partners: Sequence[Primitive] | None = None,
     horizon: int = 5,
     dt: float = 0.05,
+    u_min: Any = None,
+    u_max: Any = None,
 ) -> Case:
     """Build the fixture: ``partners ⊕ p``, its default state, and the test stage.
 
     Args:
       p: the primitive under test.
       x, u, u_prev: state entries and inputs to use instead of the defaults.
-      partners: primitives composed before ``p`` to own the states it reads; default a
-        ``KinematicBicycle``, dropped if ``p`` owns any of its states (e.g. ``p`` is the
-        ego model, or a composite containing it).
+      partners: primitives composed before ``p`` to own the states it reads (default
+        none); a partner that owns a state ``p`` owns itself is dropped.
       horizon: the horizon of the ``compose`` check's OCP.
       dt: ``Delta tau`` of the stage and of that OCP.
+      u_min, u_max: input bounds of that OCP; default the model's declared
+        ``input_bounds``, else ``±1`` around the test input.
 
     Raises:
       ConformanceError: (check ``compose``) if ``partners ⊕ p`` cannot be composed.
     """
-    if partners is None:
-        partners = (KinematicBicycle(),)
+    partners = () if partners is None else tuple(partners)
     try:
         owned = set(p.state_spec())
         partners = tuple(q for q in partners if not owned & set(q.state_spec()))
@@ -189,9 +201,13 @@ def make_case(
         dx = model.dynamics(xs, u_)
     except Exception as e:
         raise ConformanceError("compose", _name(p), f"composite dynamics failed: {e!r}") from e
+    # States nobody integrates (read, not owned) do not move: a zero derivative.
+    dx = {**{n: jnp.zeros_like(v) for n, v in xs.items()}, **dx}
+    if u_min is None and u_max is None and model.input_bounds is None:
+        u_min, u_max = np.asarray(u_) - 1.0, np.asarray(u_) + 1.0
     # t = 2 dt rather than 0, so that time-dependent terms (predicted vehicles) move.
     stage = Stage(xs, u_, up, dx, jnp.asarray(2.0 * dt, DTYPE), dt_)
-    return Case(p, model, stage, horizon)
+    return Case(p, model, stage, horizon, u_min, u_max)
 
 
 def _evaluate(p: Primitive, s: Stage) -> dict[str, Any]:
@@ -411,7 +427,7 @@ def _check_gradients(case: Case) -> None:
 def _check_compose(case: Case) -> None:
     model, h = case.model, case.horizon
     try:
-        ocp = OCP(model, horizon=h, dt=case.stage.dt)
+        ocp = OCP(model, u_min=case.u_min, u_max=case.u_max, horizon=h, dt=case.stage.dt)
     except Exception as e:
         raise _fail(case, "compose", f"not a valid OCP with its partners: {e}") from e
     us = jnp.tile(case.stage.u, (h, 1))
@@ -502,6 +518,8 @@ def check_primitive(
     partners: Sequence[Primitive] | None = None,
     horizon: int = 5,
     dt: float = 0.05,
+    u_min: Any = None,
+    u_max: Any = None,
     checks: Sequence[str] = CHECKS,
 ) -> tuple[str, ...]:
     """Run the conformance battery on a primitive; raise at the first failure.
@@ -510,9 +528,11 @@ def check_primitive(
       p: the primitive (built-in, composite, or user-written).
       x: state values to use instead of :func:`default_state`'s (partial is fine).
       u, u_prev: ``u_k`` and ``u_{k-1}`` instead of :data:`TEST_INPUT` (``_PREV``).
-      partners: primitives that own the states ``p`` reads (default: a
-        ``KinematicBicycle`` unless ``p`` owns ego states itself).
+      partners: primitives that own the states ``p`` reads (default none: a primitive
+        that reads states it does not own fails the ``compose`` check without them).
       horizon, dt: of the OCP the ``compose`` check builds and rolls out.
+      u_min, u_max: that OCP's input bounds (default: declared by the model, else ``±1``
+        around the test input).
       checks: which checks to run, default all of :data:`CHECKS`, in that order.
 
     Returns:
@@ -522,14 +542,16 @@ def check_primitive(
       ConformanceError: naming the failed check, the primitive, and what was wrong.
 
     Example:
-      >>> from mpcbuilder.primitives import LaneKeep
-      >>> check_primitive(LaneKeep(y_ref=4.0))[:3]
+      >>> from mpcbuilder.primitives import KinematicBicycle, LaneKeep
+      >>> check_primitive(LaneKeep(y_ref=4.0), partners=[KinematicBicycle()])[:3]
       ('structure', 'pytree', 'dtypes')
     """
     unknown = [c for c in checks if c not in _CHECK_FNS]
     if unknown:
         raise ValueError(f"unknown checks {unknown}; choose from {CHECKS}")
-    case = make_case(p, x, u, u_prev, partners=partners, horizon=horizon, dt=dt)
+    case = make_case(
+        p, x, u, u_prev, partners=partners, horizon=horizon, dt=dt, u_min=u_min, u_max=u_max
+    )
     for name in checks:
         _run(name, case)
     return tuple(checks)

@@ -373,5 +373,6 @@ def test_composition_errors_are_value_errors_raised_before_any_tracing():
 
 
 def test_input_names_of_a_composite():
-    assert (LaneKeep() + ConstantSpeed()).input_names is None
+    assert (LaneKeep() + ConstantSpeed()).input_names == INPUTS  # both read u = (a, delta)
+    assert (SurroundingVehicles() + Empty()).input_names is None  # never reads u
     assert (LaneKeep() + KinematicBicycle()).input_names == INPUTS

@@ -50,9 +50,22 @@ TABLE_I = {
 }
 
 
+#: The Table I primitives that read the ego's states need the ego model as a partner.
+NEEDS_EGO = {"LaneKeep", "LaneChange", "ConstantSpeed", "AdaptiveCruise", "SurroundingVehicles"}
+
+
 @pytest.mark.parametrize("name", list(TABLE_I))
 def test_table_i_primitives_pass(name):
-    assert check_primitive(TABLE_I[name]) == CHECKS
+    partners = [KinematicBicycle()] if name in NEEDS_EGO else None
+    assert check_primitive(TABLE_I[name], partners=partners) == CHECKS
+
+
+def test_no_hidden_partner():
+    # Without partners, a primitive reading states it does not own fails only `compose`.
+    for check in CHECKS[:-1]:
+        run_check(check, LaneKeep(y_ref=0.0))
+    with pytest.raises(ConformanceError, match=r"\[compose\].*owned by no primitive"):
+        run_check("compose", LaneKeep(y_ref=0.0))
 
 
 def test_composites_and_iocp_pass():
@@ -64,7 +77,7 @@ def test_composites_and_iocp_pass():
 
 @pytest.mark.parametrize("check", CHECKS)
 def test_run_check_is_parametrisable(check):
-    run_check(check, LaneKeep(y_ref=4.0), x={"y": 3.0})
+    run_check(check, LaneKeep(y_ref=4.0), x={"y": 3.0}, partners=[KinematicBicycle()])
 
 
 def test_default_state_covers_composite_and_takes_overrides():
@@ -74,9 +87,10 @@ def test_default_state_covers_composite_and_takes_overrides():
     assert float(x["v"]) == 12.0
     assert x["pv_x"].shape == (6,) and float(x["pv_x"][1]) == -10.0  # carried by the primitive
     assert all(a.dtype == DTYPE for a in x.values())
-    # A primitive that only reads ego states gets them from its KinematicBicycle partner.
-    case = make_case(LaneKeep())
+    # A primitive that only reads ego states gets them from the partner it is given.
+    case = make_case(LaneKeep(), partners=[KinematicBicycle()])
     assert set(case.stage.x) == {"x", "y", "theta", "v"} and "theta" in case.stage.dx
+    assert float(case.stage.dx["theta"]) != 0.0  # the bicycle's yaw rate, not a stand-in
 
 
 # ----- broken primitives: the battery must catch each ---------------------------------
@@ -228,7 +242,7 @@ BROKEN = [
 @pytest.mark.parametrize("p, check, fragment", BROKEN, ids=[type(p).__name__ for p, _, _ in BROKEN])
 def test_broken_primitive_is_caught(p, check, fragment):
     with pytest.raises(ConformanceError) as info:
-        check_primitive(p)
+        check_primitive(p, partners=[KinematicBicycle()])  # most read the ego's states
     assert info.value.check == check, str(info.value)
     assert fragment in str(info.value)
 

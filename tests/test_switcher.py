@@ -66,7 +66,7 @@ def test_closed_gap_is_assisted_then_rejected_and_reverted():
     assert fb.violation.constraint.startswith(("lane_change/gap", "pv/slot"))
     # The revert is feasible: the previous task's OCP passes the check.
     prev = b.composer(b.assigner.assign(b.task, sim.obs()))
-    st = b._solver_state
+    st = b.solver_state
     x0 = dict(zip(("x", "y", "theta", "v"), sim.ego, strict=True))
     assert bool(check_feasibility(prev, x0, st.nominal, st.u_prev).feasible)
     assert abs(sim.ego[1] - 4.0) < 0.5  # it never moved into the occupied lane
@@ -202,3 +202,150 @@ def test_lane_change_turning_infeasible_before_leaving_the_lane_is_aborted():
     assert b.feedback().status is SwitchStatus.REJECTED
     assert min_y_near > 2.5  # stayed in its lane while the car passed
     assert abs(sim.ego[1] - 4.0) < 0.5
+
+
+# ----- the public Switcher on an OCP of one's own (no lanes, no commands) ---------------------
+import doctest  # noqa: E402
+
+import jax  # noqa: E402
+
+import mpcbuilder.switcher as switcher_module  # noqa: E402
+from mpcbuilder import OCP, Primitive, convert_fields, iocp, pytree_dataclass, static  # noqa: E402
+from mpcbuilder.switcher import Switcher, SwitcherState  # noqa: E402
+
+H = 10
+
+
+@pytree_dataclass
+class Cart(Primitive):
+    """A unit mass on a line, ``u = (force,)``: go to ``goal`` with ``|v| <= v_max``."""
+
+    goal: jax.Array = 0.0
+    v_max: jax.Array = 10.0
+    name: str = static("cart")
+    input_names = ("force",)
+
+    def __post_init__(self):
+        convert_fields(self, ("goal", "v_max"))
+
+    def state_spec(self):
+        return {"p": (), "v": ()}
+
+    def dynamics(self, x, u):
+        return {"p": x["v"], "v": u[0]}
+
+    def cost(self, s):
+        return (s.x["p"] - self.goal) ** 2
+
+    def inequality_names(self):
+        return ("v_max",)
+
+    def inequality(self, s):
+        return jax.numpy.abs(s.x["v"])[None] - self.v_max
+
+
+def cart(goal=3.0, v_max=5.0):
+    return OCP(Cart(goal=goal, v_max=v_max), u_min=(-2.0,), u_max=(2.0,), dt=0.1, horizon=H)
+
+
+def cart_switcher(**kw):
+    kw.setdefault("n_max", 3)
+    return Switcher(MPPI(num_samples=64, noise_std=(1.0,)), **kw)
+
+
+X0 = {"p": 0.0, "v": 2.0}
+
+
+def test_switcher_docstring_example_runs():
+    assert doctest.testmod(switcher_module).failed == 0
+
+
+def test_feasible_target_is_accepted_at_once_and_becomes_prev():
+    sw = cart_switcher()
+    state = sw.init(cart())
+    res, state = sw.step(cart(), cart(goal=-1.0), state, X0)
+    assert res.mode is Mode.TARGET and res.switching and res.accepted and not res.rejected
+    assert res.iocp_steps == 0 and state.n_iocp == 0 and res.feasible and res.violation is None
+    assert res.u.shape == (1,) and isinstance(res.u, np.ndarray)
+    # No switch pending (target None or prev itself): prev is checked and solved.
+    for target in (None, "prev"):
+        prev = cart(goal=-1.0)
+        res, state = sw.step(prev, prev if target else None, state, X0)
+        assert res.mode is Mode.TARGET and not res.switching and not res.accepted
+
+
+def test_infeasible_target_is_assisted_n_max_times_then_rejected():
+    sw = cart_switcher(n_max=3)
+    state = sw.init(cart())
+    never = cart(v_max=-1.0)  # |v| <= -1: infeasible whatever the cart does
+    seen = []
+    for _ in range(4):
+        res, state = sw.step(cart(), never, state, X0)
+        seen.append((res.mode, res.iocp_steps, state.n_iocp, res.rejected))
+        assert res.violation.constraint == "v_max" and res.violation.step == 0
+    assert seen == [
+        (Mode.IOCP, 1, 1, False),
+        (Mode.IOCP, 2, 2, False),
+        (Mode.IOCP, 3, 3, False),
+        (Mode.PREV, 3, 0, True),  # n_max reached: prev solved, count back to 0
+    ]
+    res, state = sw.step(cart(), None, state, X0)  # the caller dropped the target
+    assert res.mode is Mode.TARGET and not res.switching and state.n_iocp == 0
+
+
+def test_n_max_zero_rejects_at_once_and_retarget_restarts_the_count():
+    sw = cart_switcher(n_max=0)
+    res, _ = sw.step(cart(), cart(v_max=-1.0), sw.init(cart()), X0)
+    assert res.mode is Mode.PREV and res.rejected and res.iocp_steps == 0
+    state = SwitcherState(sw.init(cart()).solver, n_iocp=2)
+    assert Switcher.retarget(state).n_iocp == 0 and Switcher.retarget(state).solver is state.solver
+    with pytest.raises(ValueError, match="n_max"):
+        cart_switcher(n_max=-1)
+
+
+def test_the_chosen_solve_is_the_one_algorithm_2_names():
+    # Each branch solves what it should: the fused step's input equals a plain solver step
+    # on that OCP from the same state (float tolerance: another compiled program).
+    rho = (30.0, 30.0)
+    sw = cart_switcher(n_max=1, rho=rho)
+    solver = sw.solver
+    state = sw.init(cart())
+    prev, never, easy = cart(), cart(v_max=-1.0), cart(goal=-2.0)
+    for target, mode, solved in [
+        (never, Mode.IOCP, iocp(prev, never, *rho)),
+        (never, Mode.PREV, prev),
+        (easy, Mode.TARGET, easy),
+    ]:
+        want, _ = solver.step(solved, state.solver, X0)
+        res, state = sw.step(prev, target, state, X0)
+        assert res.mode is mode
+        np.testing.assert_allclose(res.u, want.u, rtol=1e-5, atol=1e-6)
+
+
+def test_one_compilation_and_one_dispatch_per_step_whatever_the_numbers():
+    sw = cart_switcher(share_cache=False)
+    calls = []
+    fused = sw._step
+    sw._step = lambda *a: calls.append(1) or fused(*a)  # count dispatches of the program
+    rng = np.random.default_rng(0)
+    state = sw.init(cart())
+    for i in range(8):
+        prev = cart(goal=rng.uniform(-3, 3), v_max=rng.uniform(1, 5))
+        target = None if i % 3 == 0 else cart(goal=rng.uniform(-3, 3), v_max=rng.uniform(-1, 2))
+        x0 = {"p": rng.uniform(-1, 1), "v": rng.uniform(-2, 2)}
+        _, state = sw.step(prev, target, state, x0)
+    assert fused.compilations == 1 and len(calls) == 8
+
+
+def test_readout_sees_prev_names_in_the_iocp_and_direct_mode_never_assists():
+    sw = cart_switcher(readout=lambda states: states["p"])
+    state = sw.init(cart())
+    res, state = sw.step(cart(), cart(v_max=-1.0), state, X0)
+    assert res.mode is Mode.IOCP and np.shape(res.path) == (H + 1,)
+    np.testing.assert_allclose(res.path[0], X0["p"])
+    direct = cart_switcher(direct=True)
+    res, _ = direct.step(cart(), cart(v_max=-1.0), direct.init(cart()), X0)
+    assert res.mode is Mode.TARGET and res.accepted and not res.feasible
+    assert res.violation.constraint == "v_max"
+    with pytest.raises(ValueError, match="predict"):
+        Switcher(MPPI(num_samples=64, predict=False), readout=lambda s: s["p"])

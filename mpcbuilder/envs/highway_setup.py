@@ -20,9 +20,9 @@ from __future__ import annotations
 from mpcbuilder.assigner import HighwayAssigner
 from mpcbuilder.builder import MPCBuilder
 from mpcbuilder.composer import Composer
-from mpcbuilder.ocp import Penalty
+from mpcbuilder.ocp import U_MAX, U_MIN, Penalty
 from mpcbuilder.primitives import AdaptiveCruise, ConstantSpeed, SurroundingVehicles
-from mpcbuilder.solvers.mppi import MPPI
+from mpcbuilder.solvers.mppi import MPPI, NOISE_STD
 
 #: The hurried passengers' speed [m/s] (highway-env's speed limit is 30).
 HIGHWAY_SPEED = 30.0
@@ -80,9 +80,16 @@ def highway_builder(
     """
     penalty = Penalty(quadratic=0.0 if literal else shaping)
     return MPCBuilder(
-        solver=MPPI(num_samples=num_samples, temperature=temperature, penalty=penalty),
+        # The highway's input space, bounds and noise, explicitly (the generic defaults
+        # derive the same values from the bicycle; this keeps the loop independent of them).
+        solver=MPPI(
+            num_samples=num_samples,
+            temperature=temperature,
+            noise_std=NOISE_STD,
+            penalty=penalty,
+        ),
         assigner=highway_assigner(literal=literal, n_slots=n_slots, **assigner_options),
-        composer=Composer(),
+        composer=Composer(u_min=U_MIN, u_max=U_MAX),
         n_max=n_max,
         rho=rho,
         use_switcher=use_switcher,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
-from mpcbuilder.primitive import DELTA, INPUTS, Array, Primitive, Shape, State
+from mpcbuilder.primitive import DELTA, INPUTS, U_MAX, U_MIN, Array, Primitive, Shape, State
 from mpcbuilder.trig import METHODS, Method, sin_cos
 
 #: Vehicle length of highway-env's ``Vehicle`` [m]; its axles sit at +-LENGTH/2.
@@ -24,6 +24,9 @@ class KinematicBicycle(Primitive):
     With the defaults ``l_f = l_r = 2.5`` m this is exactly highway-env's ``Vehicle``
     (length 5 m, ``beta = arctan(tan(delta) / 2)``), so one Euler step with
     ``dt = 0.05`` equals one simulator step at 20 Hz. ``delta`` is the front-wheel angle.
+
+    Inputs ``("a", "delta")`` within highway-env's box ``±5 m/s²``, ``±π/4 rad``
+    (``input_bounds``: an OCP of this model needs no explicit bounds).
 
     No cost and no constraints (Table I). The model avoids ``tan`` and ``arctan``:
     ``cos(beta) = 1 / sqrt(1 + t^2)``, ``sin(beta) = t cos(beta)`` with
@@ -48,6 +51,8 @@ class KinematicBicycle(Primitive):
     name: str = static("ego")
 
     input_names = INPUTS
+    #: highway-env's actuator limits, the OCP's U unless it is given explicitly.
+    input_bounds = (U_MIN, U_MAX)
 
     def __post_init__(self) -> None:
         if self.trig not in METHODS:

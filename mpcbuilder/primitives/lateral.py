@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpcbuilder._pytree import check_shape, convert_fields, pytree_dataclass, static
-from mpcbuilder.primitive import DELTA, Array, Primitive, Shape, Stage
+from mpcbuilder.primitive import DELTA, INPUTS, Array, Primitive, Shape, Stage
 
 #: Default weights ``Q = (y, theta, theta_dot, delta, delta_dot)`` of LC. Tuned for MPPI
 #: with the paper's white sampling noise (std 0.1 rad on delta): the spread of sample costs
@@ -73,6 +73,8 @@ class LaneKeep(Primitive):
       delta_min, delta_max: steering bounds [rad], default -0.3 and 0.3.
     """
 
+    input_names = INPUTS  # reads u = (a, delta)
+
     y_ref: Array = 0.0
     weights: Array = LANE_KEEP_WEIGHTS
     y_min: Array = ROAD_Y_MIN
@@ -120,6 +122,8 @@ class LaneChange(Primitive):
       y_min, y_max, delta_min, delta_max: as in :class:`LaneKeep`.
       n_gap: number of gap slots (static), default 2.
     """
+
+    input_names = INPUTS  # reads u = (a, delta)
 
     y_ref: Array = 4.0
     gap_x: Array | None = None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from mpcbuilder._pytree import check_shape, convert_fields, pytree_dataclass, static
-from mpcbuilder.primitive import A, Array, Primitive, Shape, Stage
+from mpcbuilder.primitive import INPUTS, A, Array, Primitive, Shape, Stage
 
 #: Default weights ``Q = (speed or gap error, a, a_dot)`` of CS and ACC. The jerk weight
 #: is small because MPPI's white acceleration noise (variance 2.0) has rates of ~40 m/s^3:
@@ -33,6 +33,8 @@ class ConstantSpeed(Primitive):
       weights: ``Q``, default ``(0.5, 0.05, 5e-4)``.
       a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
     """
+
+    input_names = INPUTS  # reads u = (a, delta)
 
     v_ref: Array = 25.0
     weights: Array = LONGITUDINAL_WEIGHTS
@@ -87,6 +89,8 @@ class AdaptiveCruise(Primitive):
       weights: ``Q``, default ``(0.5, 0.05, 5e-4)``.
       a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
     """
+
+    input_names = INPUTS  # reads u = (a, delta)
 
     x_lead: Array = 0.0
     v_lead: Array = 0.0

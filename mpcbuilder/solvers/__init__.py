@@ -1,5 +1,6 @@
 """Solvers for composed OCPs: sampling-based MPPI and gradient-based shooting on optax."""
 
+from mpcbuilder.solvers.batch import BatchSolver, Stacked, StructureMismatch, stack, stack_leaves
 from mpcbuilder.solvers.mppi import MPPI, MPPIParams, MPPIResult, MPPIState, mppi_step
 from mpcbuilder.solvers.shooting import (
     Shooting,
@@ -12,6 +13,9 @@ from mpcbuilder.solvers.shooting import (
 
 __all__ = [
     "MPPI",
+    "BatchSolver",
+    "Stacked",
+    "StructureMismatch",
     "MPPIParams",
     "MPPIResult",
     "MPPIState",
@@ -20,6 +24,8 @@ __all__ = [
     "ShootingResult",
     "ShootingState",
     "mppi_step",
+    "stack",
+    "stack_leaves",
     "shooting_loss",
     "shooting_step",
 ]

@@ -10,7 +10,14 @@ every sample is infeasible (all costs ≥ μ): the best sample always has weight
 Defaults are the paper's (Section V-A): noise variances 2.0 for ``a`` and 0.01 for
 ``delta`` (standard deviations √2 and 0.1), μ = 100 in the :class:`Penalty`; the
 temperature λ = 10 is what worked with stage costs of order 10-100
-(``../shared/notes/closed_loop_findings.md``).
+(``../shared/notes/closed_loop_findings.md``). The noise default belongs to the input
+space ``("a", "delta")``: ``MPPI(noise_std=None)`` (the default) takes it from the OCP,
+the paper's pair for that input space and :data:`NOISE_FRACTION` of the bounds' width
+for any other (:func:`default_noise_std`).
+
+``MPPI(iterations=n)`` runs ``n`` updates per call from the same ``x(t)``: the first
+from the shifted warm start, each next one from the previous update's nominal with
+fresh noise and no shift (several MPPI iterations per control period).
 """
 
 from __future__ import annotations
@@ -27,17 +34,56 @@ from mpcbuilder import noise
 from mpcbuilder._pytree import (
     DTYPE,
     as_float,
+    check_shape,
     convert_fields,
+    is_concrete,
     is_known_zero,
+    per_input,
     pytree_dataclass,
     static,
 )
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
-from mpcbuilder.primitive import Array
+from mpcbuilder.primitive import INPUTS, Array
 
 #: Paper's sampling standard deviations for (a, delta): sqrt of the variances 2.0, 0.01.
 NOISE_STD = (math.sqrt(2.0), 0.1)
+#: Default noise for input spaces other than (a, delta): this fraction of ``u_max - u_min``.
+NOISE_FRACTION = 0.1
+
+
+def default_noise_std(ocp: OCP) -> Array:
+    """MPPI's default perturbation standard deviation per input of ``ocp``.
+
+    The paper's ``(√2, 0.1)`` for the house input space ``("a", "delta")``, else
+    :data:`NOISE_FRACTION` of each input's range ``u_max - u_min``.
+
+    Raises:
+      ValueError: the bounds are concrete and not finite (give ``noise_std`` then).
+    """
+    if ocp.model.input_names is not None and tuple(ocp.model.input_names) == INPUTS:
+        return as_float(NOISE_STD)
+    if is_concrete(ocp.u_min) and is_concrete(ocp.u_max):
+        width = np.asarray(ocp.u_max, np.float32) - np.asarray(ocp.u_min, np.float32)
+        if not np.isfinite(width).all():
+            raise ValueError(
+                f"MPPI.noise_std: no default for unbounded inputs of {ocp.model.name!r} "
+                f"({ocp.input_names}); give noise_std explicitly"
+            )
+        return (np.float32(NOISE_FRACTION) * width).astype(np.float32)
+    return NOISE_FRACTION * (ocp.u_max - ocp.u_min)
+
+
+def _positive_scalar(owner: str, name: str, value: Any, allow_zero: bool = False) -> None:
+    if not is_concrete(value):
+        return
+    a = np.asarray(value)
+    ok = a.shape == () and np.isfinite(a) and (a >= 0 if allow_zero else a > 0)
+    if not ok:
+        want = "a finite scalar >= 0" if allow_zero else "a positive finite scalar"
+        raise ValueError(f"{owner}.{name} must be {want}, got {a.tolist()}")
+
+
 _HUGE = 3.0e38  # stands in for non-finite sample costs so weights stay finite
 
 
@@ -46,8 +92,11 @@ class MPPIParams:
     """MPPI's numbers (traced) and its sample count (static).
 
     Attributes:
-      temperature: λ, default 10.
-      noise_std: per-input standard deviation of the perturbations, default (√2, 0.1).
+      temperature: λ, default 10, must be positive.
+      noise_std: per-input standard deviation of the perturbations, a scalar (for every
+        input) or one per input; default ``(√2, 0.1)``, the paper's for ``(a, delta)``.
+        ``None`` derives it from each OCP (:func:`default_noise_std`), which is what
+        :class:`MPPI` does by default.
       penalty: how constraints enter the sample cost, default ``Penalty()`` (μ = 100).
       num_samples: K (static), default 1024.
       include_nominal: make sample 0 the unperturbed nominal sequence (static), default
@@ -66,6 +115,14 @@ class MPPIParams:
         horizon, a fixed cost per step, and a quarter of the compile time (``python -m
         benchmarks --cpus 0 --cases paper,lean``: at K = 1024 the step is 1.29x the
         fused reference's with the rollout, 1.21x without; compile 1.1 s against 0.85 s).
+      iterations: MPPI updates per call at the same ``x(t)`` (static), default 1. The
+        first starts from the shifted warm start; each next one from the previous
+        update's nominal (no shift), with fresh noise. ``min_cost``, ``mean_cost`` and
+        ``ess`` are the last update's.
+
+    Raises:
+      ValueError: ``temperature <= 0``, a negative or non-finite ``noise_std``,
+        ``min_ess`` outside ``[0, 1]``, ``num_samples < 1`` or ``iterations < 1``.
     """
 
     temperature: Array = 10.0
@@ -76,15 +133,31 @@ class MPPIParams:
     include_nominal: bool = static(True)
     predict: bool = static(True)
     ess_floor: bool | None = static(None)  # derived: is min_ess > 0 (structure, like shaping)
+    iterations: int = static(1)
 
     def __post_init__(self) -> None:
         if self.penalty is None:
             object.__setattr__(self, "penalty", Penalty())
         if self.ess_floor is None:
             object.__setattr__(self, "ess_floor", not is_known_zero(self.min_ess))
-        convert_fields(self, ("temperature", "noise_std", "min_ess"))
-        if isinstance(self.num_samples, int) and self.num_samples < 1:
-            raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
+        fields = ("temperature", "min_ess") + (() if self.noise_std is None else ("noise_std",))
+        convert_fields(self, fields)
+        for name in ("num_samples", "iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"MPPIParams.{name} must be an int >= 1, got {value!r}")
+        _positive_scalar("MPPIParams", "temperature", self.temperature)
+        if is_concrete(self.min_ess):
+            m = np.asarray(self.min_ess)
+            if m.shape != () or not 0.0 <= m <= 1.0:
+                raise ValueError(f"MPPIParams.min_ess must be in [0, 1], got {m.tolist()}")
+        if is_concrete(self.noise_std):
+            std = np.asarray(self.noise_std)
+            if std.ndim > 1 or not np.isfinite(std).all() or (std < 0).any():
+                raise ValueError(
+                    "MPPIParams.noise_std must be a finite scalar or vector >= 0, "
+                    f"got {std.tolist()}"
+                )
 
 
 class MPPIState(NamedTuple):
@@ -143,35 +216,30 @@ def _weights(excess: Array, temperature: Array, min_ess: Array) -> Array:
 def mppi_step(
     params: MPPIParams, ocp: OCP, state: MPPIState, x0: Mapping[str, Any]
 ) -> tuple[MPPIResult, MPPIState]:
-    """One MPPI iteration (pure; :class:`MPPI` jit-compiles it per structure)."""
+    """One MPPI control step of ``params.iterations`` updates (pure; :class:`MPPI`
+    jit-compiles it per structure)."""
     key, sub = noise.split(state.key)
     nominal = shift(state.nominal)
-    n, m = nominal.shape
-    k = params.num_samples
-    # One (N, K) row stack of samples per input, the sample axis last (see
-    # OCP.mppi_costs). The draws come from mpcbuilder.noise (Threefry unrolled), not
-    # jax.random (rolled on CPU).
-    z = noise.normal(sub, (n, m, k), DTYPE)
-    if params.include_nominal:
-        # A mask, not .at[..., 0].set: an in-place update would make XLA fuse the whole
-        # noise computation into an update-slice kernel, which it does not vectorise.
-        z = jnp.where(jax.lax.broadcasted_iota(jnp.int32, z.shape, 2) == 0, 0.0, z)
-    rows = tuple(
-        jnp.clip(nominal[:, i, None] + params.noise_std[i] * z[:, i, :], ocp.u_min[i], ocp.u_max[i])
-        for i in range(m)
-    )
-    x0 = ocp.initial_state(x0)
-    costs = ocp.mppi_costs(x0, rows, state.u_prev, params.penalty)
-    costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
-    best = jnp.min(costs)
-    if params.ess_floor:
-        w = _weights(costs - best, params.temperature, params.min_ess * k)
-    else:
-        w = jnp.exp(-(costs - best) / params.temperature)
-        w = w / jnp.sum(w)
-    # The weighted average as matrix-vector products over the very rows the rollout
-    # read (XLA:CPU then reuses those buffers; a reduction recomputed the noise for itself).
-    new = jnp.stack([r @ w for r in rows], axis=1)
+    std = params.noise_std
+    if std is None:
+        std = default_noise_std(ocp)
+    if jnp.ndim(std) == 0:  # a scalar for every input
+        std = jnp.broadcast_to(std, (nominal.shape[1],))
+    new, x0, costs, best, w = _update(params, std, ocp, x0, nominal, state.u_prev, sub)
+    if params.iterations > 1:
+        # Further updates at the same x(t): no shift, fresh noise. A scan, not a Python
+        # loop, so compile time does not grow with the iteration count.
+        def again(carry, _):
+            key, nominal = carry
+            key, sub = noise.split(key)
+            new, _, costs, best, w = _update(params, std, ocp, x0, nominal, state.u_prev, sub)
+            # Only the last update's statistics are returned; the scan stacks them all.
+            return (key, new), (costs, best, w)
+
+        (key, new), (costs, best, w) = jax.lax.scan(
+            again, (key, new), None, length=params.iterations - 1
+        )
+        costs, best, w = costs[-1], best[-1], w[-1]
     traj = cost = None
     if params.predict:
         traj = ocp.rollout(x0, new, state.u_prev)
@@ -190,19 +258,56 @@ def mppi_step(
     return result, MPPIState(new, new[0], key, state.step + 1)
 
 
+def _update(params: MPPIParams, std: Array, ocp: OCP, x0, nominal: Array, u_prev: Array, sub):
+    """One MPPI update of ``nominal``: ``(new, x(t) resolved, costs, min cost, weights)``."""
+    n, m = nominal.shape
+    k = params.num_samples
+    # One (N, K) row stack of samples per input, the sample axis last (see
+    # OCP.mppi_costs). The draws come from mpcbuilder.noise (Threefry unrolled), not
+    # jax.random (rolled on CPU).
+    z = noise.normal(sub, (n, m, k), DTYPE)
+    if params.include_nominal:
+        # A mask, not .at[..., 0].set: an in-place update would make XLA fuse the whole
+        # noise computation into an update-slice kernel, which it does not vectorise.
+        z = jnp.where(jax.lax.broadcasted_iota(jnp.int32, z.shape, 2) == 0, 0.0, z)
+    rows = tuple(
+        jnp.clip(nominal[:, i, None] + std[i] * z[:, i, :], ocp.u_min[i], ocp.u_max[i])
+        for i in range(m)
+    )
+    x0 = ocp.initial_state(x0)
+    costs = ocp.mppi_costs(x0, rows, u_prev, params.penalty)
+    costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
+    best = jnp.min(costs)
+    if params.ess_floor:
+        w = _weights(costs - best, params.temperature, params.min_ess * k)
+    else:
+        w = jnp.exp(-(costs - best) / params.temperature)
+        w = w / jnp.sum(w)
+    # The weighted average as matrix-vector products over the very rows the rollout
+    # read (XLA:CPU then reuses those buffers; a reduction recomputed the noise for itself).
+    new = jnp.stack([r @ w for r in rows], axis=1)
+    return new, x0, costs, best, w
+
+
 class MPPI:
     """The MPPI solver: holds its parameters and a bounded cache of compiled steps.
 
     Args:
       num_samples: K.
-      temperature: λ.
-      noise_std: perturbation standard deviation per input.
+      temperature: λ (positive).
+      noise_std: perturbation standard deviation, a scalar for every input or one per
+        input; default None: derived from each OCP (:func:`default_noise_std`, the
+        paper's ``(√2, 0.1)`` for ``(a, delta)``).
       penalty: constraint penalty (default: the paper's indicator with μ = 100).
       include_nominal: keep the unperturbed warm start as sample 0.
       min_ess: opt-in ESS floor as a fraction of K (see :class:`MPPIParams`).
       predict: return the new nominal's predicted trajectory and cost (see
         :class:`MPPIParams`); False skips that rollout.
+      iterations: MPPI updates per call at the same ``x(t)`` (see :class:`MPPIParams`).
       cache_size: how many OCP structures to keep compiled.
+
+    Raises:
+      ValueError: a parameter is out of range (see :class:`MPPIParams`).
 
     Example:
       >>> from mpcbuilder import OCP
@@ -219,11 +324,12 @@ class MPPI:
         self,
         num_samples: int = 1024,
         temperature: float = 10.0,
-        noise_std: tuple[float, ...] = NOISE_STD,
+        noise_std: float | tuple[float, ...] | None = None,
         penalty: Penalty | None = None,
         include_nominal: bool = True,
         min_ess: float = 0.0,
         predict: bool = True,
+        iterations: int = 1,
         cache_size: int = 32,
     ):
         self.params = MPPIParams(
@@ -234,8 +340,10 @@ class MPPI:
             include_nominal=include_nominal,
             min_ess=min_ess,
             predict=predict,
+            iterations=iterations,
         )
         self._step = StructureCache(mppi_step, maxsize=cache_size, name="mppi_step")
+        self._noise: dict[Any, Any] = {}  # default noise per input space, host arrays
 
     #: The pure step function, for callers that fuse it into a larger program.
     pure_step = staticmethod(mppi_step)
@@ -246,12 +354,17 @@ class MPPI:
         return self._step.compilations
 
     def init(self, ocp: OCP, key: int | Array = 0, u_prev: Array | None = None) -> MPPIState:
-        """A zero nominal sequence for ``ocp``'s horizon and input size."""
+        """A zero nominal sequence for ``ocp``'s horizon and input size.
+
+        Raises:
+          ValueError: ``u_prev`` has another shape than ``(n_u,)`` or is not finite.
+        """
         if isinstance(key, int):
             key = jax.random.key(key)
         n_u = ocp.n_u
         nominal = jnp.zeros((ocp.horizon, n_u), DTYPE)
         u_prev = jnp.zeros((n_u,), DTYPE) if u_prev is None else as_float(u_prev)
+        _check_inputs("MPPI.init", ocp, None, u_prev, device_too=True)
         return MPPIState(nominal, u_prev, key, jnp.zeros((), jnp.int32))
 
     def step(
@@ -260,11 +373,83 @@ class MPPI:
         state: MPPIState,
         x0: Mapping[str, Any],
         params: MPPIParams | None = None,
+        *,
+        check: bool = True,
     ) -> tuple[MPPIResult, MPPIState]:
         """Solve ``ocp`` from ``x0`` once; returns the result and the next state.
 
         A change of any number (``x0``, references, vehicle states, weights, λ) reuses the
         compiled step; a new structure compiles once.
+
+        Args:
+          ocp: the OCP (an iOCP included).
+          state: from :meth:`init` or the previous step.
+          x0: the measured state ``x(t)``.
+          params: parameters for this call instead of ``self.params``.
+          check: validate ``x0``, the state's inputs and ``noise_std`` on the host first
+            (a few microseconds). False skips that, for callers inside ``jit``, whose
+            values are tracers anyway (tracers are never checked).
+
+        Raises:
+          ValueError: a non-finite or wrongly shaped ``x0`` value, a non-finite host
+            nominal or ``u_prev``, or a ``noise_std`` of the wrong length, naming it.
+          TypeError: a value of ``x0`` is not a number.
         """
-        x0 = {k: as_float(v) for k, v in x0.items()}
-        return self._step(self.params if params is None else params, ocp, state, x0)
+        params = self.params if params is None else params
+        if params.noise_std is None:
+            params = self._with_default_noise(params, ocp)
+        if _traced(state, x0):  # called inside jit: the pure step, no nested cache
+            return mppi_step(params, ocp, state, x0)
+        if check:
+            x0 = ocp.check_x0(x0, "MPPI.step")
+            per_input("MPPI", "noise_std", params.noise_std, ocp.n_u)
+            _check_inputs("MPPI.step", ocp, state.nominal, state.u_prev)
+        else:
+            x0 = {k: as_float(v) for k, v in x0.items()}
+        return self._step(params, ocp, state, x0)
+
+    def _with_default_noise(self, params: MPPIParams, ocp: OCP) -> MPPIParams:
+        """``params`` with :func:`default_noise_std` of ``ocp`` as a host array: the same
+        traced leaf an explicit ``noise_std`` gives, so both compile to one program."""
+        import dataclasses
+
+        names = ocp.model.input_names
+        if names is not None and tuple(names) == INPUTS:
+            key: Any = INPUTS
+        else:
+            key = (names, np.asarray(ocp.u_min).tobytes(), np.asarray(ocp.u_max).tobytes())
+        cached = self._noise.get(key)
+        if cached is None or cached[0] is not params:
+            cached = (params, dataclasses.replace(params, noise_std=default_noise_std(ocp)))
+            if len(self._noise) > 64:
+                self._noise.clear()
+            self._noise[key] = cached
+        return cached[1]
+
+
+def _traced(state: Any, x0: Mapping[str, Any]) -> bool:
+    """Whether a solver's step is called inside a trace (cheap: the state and ``x0`` only)."""
+    return isinstance(state.nominal, jax.core.Tracer) or any(
+        isinstance(v, jax.core.Tracer) for v in x0.values()
+    )
+
+
+def _check_inputs(
+    owner: str, ocp: OCP, nominal: Any, u_prev: Any, device_too: bool = False
+) -> None:
+    """Shapes of a solver state's inputs, and finiteness of those held on the host.
+
+    Device arrays (what the solver itself returns) are not read back: that would wait on
+    the device every step, and the solver never returns a non-finite input from finite
+    data.
+    """
+    for name, value, shape in (
+        ("nominal", nominal, (ocp.horizon, ocp.n_u)),
+        ("u_prev", u_prev, (ocp.n_u,)),
+    ):
+        if value is None:
+            continue
+        check_shape(owner, name, value, shape)
+        host = isinstance(value, np.ndarray) or (device_too and is_concrete(value))
+        if host and not np.isfinite(np.asarray(value)).all():
+            raise ValueError(f"{owner}: {name} is not finite ({np.asarray(value).tolist()})")

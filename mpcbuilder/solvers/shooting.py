@@ -26,12 +26,21 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
-from mpcbuilder._pytree import DTYPE, as_float, convert_fields, pytree_dataclass, static
+from mpcbuilder._pytree import (
+    DTYPE,
+    as_float,
+    convert_fields,
+    is_concrete,
+    per_input,
+    pytree_dataclass,
+    static,
+)
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Trajectory, shift
-from mpcbuilder.primitive import Array, Stage
+from mpcbuilder.primitive import INPUTS, Array, Stage
 
 #: Default Adam step sizes for ``u = (a, delta)``. Adam's first steps move every input by
 #: about the learning rate whatever the gradient's size (its moments restart at every
@@ -39,6 +48,31 @@ from mpcbuilder.primitive import Array, Stage
 #: 0.003 rad for ``delta``. A highway lane change peaks near 0.03 rad; with 0.01 rad the
 #: closed loop weaves by ~0.5 m (examples/compose_custom_ocp.py), with 0.003 it does not.
 LEARNING_RATE = (0.3, 0.003)
+#: Default Adam step for input spaces other than (a, delta): this fraction of each input's
+#: range ``u_max - u_min`` (0.1 m/s² of highway-env's ±5 would be 0.01).
+LEARNING_RATE_FRACTION = 0.01
+
+
+def default_learning_rate(ocp: OCP) -> Array:
+    """The shooting solver's default Adam step per input of ``ocp``.
+
+    :data:`LEARNING_RATE` for the house input space ``("a", "delta")``, else
+    :data:`LEARNING_RATE_FRACTION` of each input's range ``u_max - u_min``.
+
+    Raises:
+      ValueError: the bounds are concrete and not finite (give ``learning_rate`` then).
+    """
+    if ocp.model.input_names is not None and tuple(ocp.model.input_names) == INPUTS:
+        return as_float(LEARNING_RATE)
+    if is_concrete(ocp.u_min) and is_concrete(ocp.u_max):
+        width = np.asarray(ocp.u_max, np.float32) - np.asarray(ocp.u_min, np.float32)
+        if not np.isfinite(width).all():
+            raise ValueError(
+                f"Shooting.learning_rate: no default for unbounded inputs of "
+                f"{ocp.model.name!r} ({ocp.input_names}); give learning_rate explicitly"
+            )
+        return (np.float32(LEARNING_RATE_FRACTION) * width).astype(np.float32)
+    return LEARNING_RATE_FRACTION * (ocp.u_max - ocp.u_min)
 
 
 @pytree_dataclass
@@ -46,10 +80,16 @@ class ShootingParams:
     """The shooting solver's numbers (traced) and its iteration count (static).
 
     Attributes:
-      learning_rate: Adam step size, a scalar or one per input, default ``(0.3, 0.003)``.
+      learning_rate: Adam step size, a scalar or one per input, default ``(0.3, 0.003)``
+        (the ``(a, delta)`` values); None derives it from each OCP
+        (:func:`default_learning_rate`), which :class:`Shooting` does by default.
       rho_g: weight of ``Σ max(0, g)²``, default 1000.
       rho_h: weight of ``Σ h²``, default 1000.
       num_iters: Adam iterations per control step (static), default 20.
+
+    Raises:
+      ValueError: a non-positive or non-finite learning rate, negative ρ, or
+        ``num_iters < 0``.
     """
 
     learning_rate: Array = LEARNING_RATE
@@ -58,9 +98,26 @@ class ShootingParams:
     num_iters: int = static(20)
 
     def __post_init__(self) -> None:
-        convert_fields(self, ("learning_rate", "rho_g", "rho_h"))
-        if isinstance(self.num_iters, int) and self.num_iters < 0:
-            raise ValueError(f"num_iters must be >= 0, got {self.num_iters}")
+        fields = ("rho_g", "rho_h") + (() if self.learning_rate is None else ("learning_rate",))
+        convert_fields(self, fields)
+        n = self.num_iters
+        if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+            raise ValueError(f"ShootingParams.num_iters must be an int >= 0, got {n!r}")
+        if is_concrete(self.learning_rate):
+            lr = np.asarray(self.learning_rate)
+            if lr.ndim > 1 or not np.isfinite(lr).all() or (lr <= 0).any():
+                raise ValueError(
+                    "ShootingParams.learning_rate must be a positive finite scalar or "
+                    f"vector, got {lr.tolist()}"
+                )
+        for name in ("rho_g", "rho_h"):
+            value = getattr(self, name)
+            if is_concrete(value):
+                v = np.asarray(value)
+                if v.shape != () or not np.isfinite(v) or v < 0:
+                    raise ValueError(
+                        f"ShootingParams.{name} must be a finite scalar >= 0, got {v.tolist()}"
+                    )
 
 
 class ShootingState(NamedTuple):
@@ -158,7 +215,10 @@ def shooting_step(
     # the iterate; the best-iterate bookkeeping below already ignores NaN losses.
     # Adam's moments start fresh at every control step: the shifted problem is a new one,
     # and moments carried over would replay the previous step's gradients.
-    opt = optax.chain(optax.zero_nans(), optax.adam(params.learning_rate))
+    lr = params.learning_rate
+    if lr is None:
+        lr = default_learning_rate(ocp)
+    opt = optax.chain(optax.zero_nans(), optax.adam(lr))
     warm = project(shift(state.nominal))
 
     def keep_best(best, us, loss, i):
@@ -209,7 +269,8 @@ class Shooting:
 
     Args:
       num_iters: Adam iterations per control step (static: a new value compiles once).
-      learning_rate: Adam step size, scalar or one per input (``(a, delta)`` by default).
+      learning_rate: Adam step size, a scalar for every input or one per input; default
+        None: derived from each OCP (:func:`default_learning_rate`).
       rho_g, rho_h: penalty weights of ``max(0, g)²`` and ``h²``.
       cache_size: how many OCP structures to keep compiled.
 
@@ -228,7 +289,7 @@ class Shooting:
     def __init__(
         self,
         num_iters: int = 20,
-        learning_rate: float | tuple[float, ...] = LEARNING_RATE,
+        learning_rate: float | tuple[float, ...] | None = None,
         rho_g: float = 1000.0,
         rho_h: float = 1000.0,
         cache_size: int = 32,
@@ -237,6 +298,7 @@ class Shooting:
             learning_rate=learning_rate, rho_g=rho_g, rho_h=rho_h, num_iters=num_iters
         )
         self._step = StructureCache(shooting_step, maxsize=cache_size, name="shooting_step")
+        self._lr: dict[Any, Any] = {}  # default learning rate per input space
 
     @property
     def compilations(self) -> int:
@@ -264,11 +326,15 @@ class Shooting:
           nominal: an initial guess ``(N, n_u)``; note that ``step`` shifts it first,
             as it does every previous solution.
         """
+        from mpcbuilder.solvers.mppi import _check_inputs
+
         n_u = ocp.n_u
         if nominal is None:
             nominal = jnp.zeros((ocp.horizon, n_u), DTYPE)
         u_prev = jnp.zeros((n_u,), DTYPE) if u_prev is None else as_float(u_prev)
-        return ShootingState(as_float(nominal), u_prev, jnp.zeros((), jnp.int32))
+        nominal = as_float(nominal)
+        _check_inputs("Shooting.init", ocp, nominal, u_prev, device_too=True)
+        return ShootingState(nominal, u_prev, jnp.zeros((), jnp.int32))
 
     def step(
         self,
@@ -276,11 +342,53 @@ class Shooting:
         state: ShootingState,
         x0: Mapping[str, Any],
         params: ShootingParams | None = None,
+        *,
+        check: bool = True,
     ) -> tuple[ShootingResult, ShootingState]:
         """Solve ``ocp`` from ``x0`` once; returns the result and the next state.
 
         A change of any number (``x0``, references, weights, ρ, learning rate) reuses
         the compiled step; a new structure (or ``num_iters``) compiles once.
+
+        Args:
+          ocp, state, x0, params: as for :meth:`mpcbuilder.MPPI.step`.
+          check: validate ``x0``, the state's inputs and ``learning_rate`` on the host
+            first; False skips that (for callers inside ``jit``).
+
+        Raises:
+          ValueError: a non-finite or wrongly shaped ``x0`` value, a non-finite host
+            nominal or ``u_prev``, or a ``learning_rate`` of the wrong length, naming it.
+          TypeError: a value of ``x0`` is not a number.
         """
-        x0 = {k: as_float(v) for k, v in x0.items()}
-        return self._step(self.params if params is None else params, ocp, state, x0)
+        from mpcbuilder.solvers.mppi import _check_inputs, _traced
+
+        params = self.params if params is None else params
+        if params.learning_rate is None:
+            params = self._with_default_lr(params, ocp)
+        if _traced(state, x0):  # called inside jit: the pure step, no nested cache
+            return shooting_step(params, ocp, state, x0)
+        if check:
+            x0 = ocp.check_x0(x0, "Shooting.step")
+            per_input("Shooting", "learning_rate", params.learning_rate, ocp.n_u)
+            _check_inputs("Shooting.step", ocp, state.nominal, state.u_prev)
+        else:
+            x0 = {k: as_float(v) for k, v in x0.items()}
+        return self._step(params, ocp, state, x0)
+
+    def _with_default_lr(self, params: ShootingParams, ocp: OCP) -> ShootingParams:
+        """``params`` with :func:`default_learning_rate` of ``ocp`` as a host array."""
+        import dataclasses
+
+        names = ocp.model.input_names
+        if names is not None and tuple(names) == INPUTS:
+            key: Any = INPUTS
+        else:
+            key = (names, np.asarray(ocp.u_min).tobytes(), np.asarray(ocp.u_max).tobytes())
+        cached = self._lr.get(key)
+        if cached is None or cached[0] is not params:
+            lr = default_learning_rate(ocp)
+            cached = (params, dataclasses.replace(params, learning_rate=lr))
+            if len(self._lr) > 64:
+                self._lr.clear()
+            self._lr[key] = cached
+        return cached[1]
