@@ -34,17 +34,16 @@ from mpcbuilder import noise
 from mpcbuilder._pytree import (
     DTYPE,
     as_float,
-    check_shape,
     convert_fields,
     is_concrete,
     is_known_zero,
-    per_input,
     pytree_dataclass,
     static,
 )
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
 from mpcbuilder.primitive import INPUTS, Array
+from mpcbuilder.solvers.checks import check_inputs, checked_x0, traced
 
 #: Paper's sampling standard deviations for (a, delta): sqrt of the variances 2.0, 0.01.
 NOISE_STD = (math.sqrt(2.0), 0.1)
@@ -364,7 +363,7 @@ class MPPI:
         n_u = ocp.n_u
         nominal = jnp.zeros((ocp.horizon, n_u), DTYPE)
         u_prev = jnp.zeros((n_u,), DTYPE) if u_prev is None else as_float(u_prev)
-        _check_inputs("MPPI.init", ocp, None, u_prev, device_too=True)
+        check_inputs("MPPI.init", ocp, None, u_prev, device_too=True)
         return MPPIState(nominal, u_prev, key, jnp.zeros((), jnp.int32))
 
     def step(
@@ -398,14 +397,9 @@ class MPPI:
         params = self.params if params is None else params
         if params.noise_std is None:
             params = self._with_default_noise(params, ocp)
-        if _traced(state, x0):  # called inside jit: the pure step, no nested cache
+        if traced(state, x0):  # called inside jit: the pure step, no nested cache
             return mppi_step(params, ocp, state, x0)
-        if check:
-            x0 = ocp.check_x0(x0, "MPPI.step")
-            per_input("MPPI", "noise_std", params.noise_std, ocp.n_u)
-            _check_inputs("MPPI.step", ocp, state.nominal, state.u_prev)
-        else:
-            x0 = {k: as_float(v) for k, v in x0.items()}
+        x0 = checked_x0("MPPI", ocp, state, x0, ("noise_std", params.noise_std), check)
         return self._step(params, ocp, state, x0)
 
     def _with_default_noise(self, params: MPPIParams, ocp: OCP) -> MPPIParams:
@@ -425,31 +419,3 @@ class MPPI:
                 self._noise.clear()
             self._noise[key] = cached
         return cached[1]
-
-
-def _traced(state: Any, x0: Mapping[str, Any]) -> bool:
-    """Whether a solver's step is called inside a trace (cheap: the state and ``x0`` only)."""
-    return isinstance(state.nominal, jax.core.Tracer) or any(
-        isinstance(v, jax.core.Tracer) for v in x0.values()
-    )
-
-
-def _check_inputs(
-    owner: str, ocp: OCP, nominal: Any, u_prev: Any, device_too: bool = False
-) -> None:
-    """Shapes of a solver state's inputs, and finiteness of those held on the host.
-
-    Device arrays (what the solver itself returns) are not read back: that would wait on
-    the device every step, and the solver never returns a non-finite input from finite
-    data.
-    """
-    for name, value, shape in (
-        ("nominal", nominal, (ocp.horizon, ocp.n_u)),
-        ("u_prev", u_prev, (ocp.n_u,)),
-    ):
-        if value is None:
-            continue
-        check_shape(owner, name, value, shape)
-        host = isinstance(value, np.ndarray) or (device_too and is_concrete(value))
-        if host and not np.isfinite(np.asarray(value)).all():
-            raise ValueError(f"{owner}: {name} is not finite ({np.asarray(value).tolist()})")

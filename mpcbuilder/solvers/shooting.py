@@ -34,13 +34,13 @@ from mpcbuilder._pytree import (
     as_float,
     convert_fields,
     is_concrete,
-    per_input,
     pytree_dataclass,
     static,
 )
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Trajectory, shift
 from mpcbuilder.primitive import INPUTS, Array, Stage
+from mpcbuilder.solvers.checks import check_inputs, checked_x0, traced
 
 #: Default Adam step sizes for ``u = (a, delta)``. Adam's first steps move every input by
 #: about the learning rate whatever the gradient's size (its moments restart at every
@@ -326,14 +326,12 @@ class Shooting:
           nominal: an initial guess ``(N, n_u)``; note that ``step`` shifts it first,
             as it does every previous solution.
         """
-        from mpcbuilder.solvers.mppi import _check_inputs
-
         n_u = ocp.n_u
         if nominal is None:
             nominal = jnp.zeros((ocp.horizon, n_u), DTYPE)
         u_prev = jnp.zeros((n_u,), DTYPE) if u_prev is None else as_float(u_prev)
         nominal = as_float(nominal)
-        _check_inputs("Shooting.init", ocp, nominal, u_prev, device_too=True)
+        check_inputs("Shooting.init", ocp, nominal, u_prev, device_too=True)
         return ShootingState(nominal, u_prev, jnp.zeros((), jnp.int32))
 
     def step(
@@ -360,19 +358,13 @@ class Shooting:
             nominal or ``u_prev``, or a ``learning_rate`` of the wrong length, naming it.
           TypeError: a value of ``x0`` is not a number.
         """
-        from mpcbuilder.solvers.mppi import _check_inputs, _traced
-
         params = self.params if params is None else params
         if params.learning_rate is None:
             params = self._with_default_lr(params, ocp)
-        if _traced(state, x0):  # called inside jit: the pure step, no nested cache
+        if traced(state, x0):  # called inside jit: the pure step, no nested cache
             return shooting_step(params, ocp, state, x0)
-        if check:
-            x0 = ocp.check_x0(x0, "Shooting.step")
-            per_input("Shooting", "learning_rate", params.learning_rate, ocp.n_u)
-            _check_inputs("Shooting.step", ocp, state.nominal, state.u_prev)
-        else:
-            x0 = {k: as_float(v) for k, v in x0.items()}
+        lr = ("learning_rate", params.learning_rate)
+        x0 = checked_x0("Shooting", ocp, state, x0, lr, check)
         return self._step(params, ocp, state, x0)
 
     def _with_default_lr(self, params: ShootingParams, ocp: OCP) -> ShootingParams:
