@@ -24,11 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import dataclasses
-import email.utils
 import importlib.util
-import itertools
-import json
 import logging
 import os
 import random
@@ -37,161 +33,39 @@ import ssl
 import threading
 import time
 import weakref
-from collections.abc import Coroutine, Mapping, Sequence
-from typing import Any, Literal, Protocol, runtime_checkable
+from collections.abc import Mapping
+from typing import Any, Literal
+
+from planner.chat import (  # noqa: F401 (re-exported: the client's errors and results)
+    ATTEMPT_TEXT_CHARS,
+    Attempt,
+    ChatBackend,
+    ChatError,
+    ChatResult,
+    Messages,
+    ReplayMissError,
+    clip_text,
+)
+from planner.http_rules import (
+    FORMAT_WORDS,
+    UNSUPPORTED,
+    error_fields,
+    retry_after,
+    should_retry,
+    snippet,
+)
+from planner.transport import Transport
 
 log = logging.getLogger(__name__)
 
-Messages = Sequence[Mapping[str, Any]]
 TokenLimitParam = Literal["max_tokens", "max_completion_tokens"]
 
-#: What an :class:`Attempt` keeps of a server's reply [characters].
-ATTEMPT_TEXT_CHARS = 4000
 # Longer than httpx's 5 s default: decisions come seconds apart, and a server that closed
 # the connection meanwhile is detected before reuse (httpcore checks the socket).
 _KEEPALIVE_S = 30.0
 # complete() waits this long past the deadline for the loop thread before giving up on it.
 _GRACE_S = 5.0
-# A 4xx/5xx body that says the request itself cannot be served: retrying cannot help.
-_UNSUPPORTED = re.compile(
-    r"not supported|unsupported|does not support|doesn't support|not implemented"
-    r"|is not a multi-?modal model",  # vLLM's answer to an image for a text model
-    re.IGNORECASE,
-)
-_FORMAT_WORDS = re.compile(r"response_format|json|schema|format|grammar|structured", re.I)
 _TOKEN_PARAMS: tuple[TokenLimitParam, TokenLimitParam] = ("max_tokens", "max_completion_tokens")
-_thread_ids = itertools.count(1)
-
-
-@dataclasses.dataclass(frozen=True)
-class Attempt:
-    """One HTTP attempt of a chat request, kept for the recording.
-
-    Attributes:
-      status: the HTTP status, None when no response came (timeout, connection error).
-      error: None for the attempt that answered; else its fault: ``"http"``,
-        ``"timeout"``, ``"connection"``, ``"malformed"``, ``"unsupported"``, or
-        ``"rejected"`` (the server refused a request field and the request was resent
-        adapted, see ``note``).
-      elapsed_s: wall-clock time of the attempt [s].
-      text: what came back (the body, or the transport error), the API key redacted, cut
-        to :data:`ATTEMPT_TEXT_CHARS`.
-      note: what the client did about it, if anything special.
-    """
-
-    status: int | None
-    error: str | None
-    elapsed_s: float
-    text: str = ""
-    note: str = ""
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-serialisable dict (for recordings)."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Attempt:
-        """Inverse of :meth:`to_dict`; unknown keys are ignored."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
-
-
-def _clip(text: str, limit: int = ATTEMPT_TEXT_CHARS) -> str:
-    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
-
-
-class ChatError(Exception):
-    """A chat request that produced no answer.
-
-    Attributes:
-      kind: ``"timeout"`` (the deadline passed), ``"http"`` (an error status, after
-        retries where retryable), ``"unsupported"`` (the server says it cannot serve
-        this request, e.g. an image to a text-only model; never retried),
-        ``"connection"`` (after retries) or ``"malformed"`` (the response body is not a
-        chat completion).
-      retries: retries spent before giving up.
-      status: the last HTTP status, if any.
-      attempts: the HTTP attempts made, oldest first (see :class:`Attempt`).
-    """
-
-    def __init__(
-        self,
-        kind: str,
-        message: str,
-        *,
-        retries: int = 0,
-        status: int | None = None,
-        attempts: Sequence[Attempt] = (),
-    ):
-        super().__init__(message)
-        self.kind = kind
-        self.retries = retries
-        self.status = status
-        self.attempts = tuple(attempts)
-
-
-class ReplayMissError(LookupError):
-    """A replayed request is not in the recording. Not a fault to drive through: the
-    replay no longer matches the recorded run, so planners let it propagate.
-
-    Attributes:
-      key: the request's key (see :func:`planner.recording.request_key`).
-    """
-
-    def __init__(self, key: str, message: str) -> None:
-        super().__init__(message)
-        self.key = key
-
-
-@dataclasses.dataclass(frozen=True)
-class ChatResult:
-    """One answered chat request.
-
-    Attributes:
-      content: the assistant message's text ("" when the server sent none).
-      prompt_tokens: from the response's ``usage`` (0 if absent).
-      completion_tokens: from the response's ``usage`` (0 if absent).
-      cached_tokens: prompt tokens the server's prompt cache served
-        (``usage.prompt_tokens_details.cached_tokens``, as OpenAI, vLLM and llama.cpp
-        report it; 0 if absent).
-      retries: retries spent (0 when the first attempt answered).
-      latency_s: wall-clock time of the exchange, retries included [s].
-      finish_reason: the choice's ``finish_reason``, if given (``"length"``: cut off by
-        the token limit).
-      response_format_used: whether the answering request carried ``response_format``.
-      replayed: True when served from a recording.
-      attempts: the HTTP attempts, oldest first, the answering one last (see
-        :class:`Attempt`); empty when replaying a recording that has none.
-    """
-
-    content: str
-    prompt_tokens: int = 0
-    completion_tokens: int = 0
-    cached_tokens: int = 0
-    retries: int = 0
-    latency_s: float = 0.0
-    finish_reason: str | None = None
-    response_format_used: bool = False
-    replayed: bool = False
-    attempts: tuple[Attempt, ...] = dataclasses.field(default=(), repr=False)
-
-
-@runtime_checkable
-class ChatBackend(Protocol):
-    """Anything that answers chat requests: the HTTP client, a recorder, a replayer."""
-
-    @property
-    def params(self) -> dict[str, Any]:
-        """Model and sampling parameters: with the messages, they define a request."""
-
-    def complete(
-        self,
-        messages: Messages,
-        *,
-        response_format: Mapping[str, Any] | None = None,
-        deadline_s: float | None = None,
-    ) -> ChatResult:
-        """Answer one request, or raise :class:`ChatError`."""
 
 
 class _Secret:
@@ -207,57 +81,6 @@ class _Secret:
 
     def __repr__(self) -> str:
         return "<secret>" if self._value else "<none>"
-
-
-def _retry_after(headers: Mapping[str, str]) -> float | None:
-    """Seconds to wait from ``Retry-After-Ms`` or ``Retry-After`` (seconds or an HTTP
-    date), as OpenAI's own client reads them."""
-    value = headers.get("retry-after-ms")
-    if value:
-        try:
-            return max(0.0, float(value) / 1000)
-        except ValueError:
-            pass
-    value = headers.get("retry-after")
-    if not value:
-        return None
-    try:
-        return max(0.0, float(value))
-    except ValueError:
-        pass
-    try:
-        when = email.utils.parsedate_to_datetime(value)
-    except (TypeError, ValueError):
-        return None
-    return max(0.0, when.timestamp() - time.time())
-
-
-def _should_retry(status: int, headers: Mapping[str, str]) -> bool:
-    """Whether an error status is worth another try (OpenAI's python client's rule)."""
-    hint = headers.get("x-should-retry")
-    if hint in ("true", "false"):
-        return hint == "true"
-    return status in (408, 409, 429) or status >= 500
-
-
-def _error_fields(text: str) -> tuple[str, Any, Any]:
-    """The ``(message, param, code)`` of an OpenAI-style error body; the text as the
-    message when it is not one."""
-    try:
-        data = json.loads(text)
-    except ValueError:
-        return text, None, None
-    error = data.get("error") if isinstance(data, dict) else None
-    if isinstance(error, dict):
-        return str(error.get("message") or text), error.get("param"), error.get("code")
-    if isinstance(error, str):
-        return error, None, None
-    return text, None, None
-
-
-def _snippet(text: str, limit: int = 200) -> str:
-    """A server's error text on one line, for messages and logs."""
-    return " ".join(text.split())[:limit]
 
 
 class _Call:
@@ -280,58 +103,6 @@ class _Call:
             self.attempts.append(Attempt(None, kind, elapsed, "", note))
             self.in_flight = None
         return tuple(self.attempts)
-
-
-class _Transport:
-    """A private event loop in a daemon thread, and one ``httpx.AsyncClient`` used on it.
-
-    Closing stops the loop; the thread then closes the httpx client, cancels what is still
-    running and closes the loop itself, so closing works from any thread, the loop's own
-    (a finalizer run by the garbage collector there) included.
-    """
-
-    def __init__(self, http: Any) -> None:
-        self.http = http
-        self.loop = asyncio.new_event_loop()
-        self.thread = threading.Thread(
-            target=self._serve, name=f"chat-client-{next(_thread_ids)}", daemon=True
-        )
-        self.thread.start()
-
-    def _serve(self) -> None:
-        loop = self.loop
-        asyncio.set_event_loop(loop)
-        try:
-            loop.run_forever()
-        finally:
-            try:
-                tasks = asyncio.all_tasks(loop)
-                for task in tasks:
-                    task.cancel()
-                loop.run_until_complete(asyncio.gather(*tasks, return_exceptions=True))
-                loop.run_until_complete(self.http.aclose())
-                loop.run_until_complete(loop.shutdown_asyncgens())
-            except Exception:  # pragma: no cover - best effort at shutdown
-                log.debug("closing the chat client's loop failed", exc_info=True)
-            finally:
-                # Not shutdown_default_executor: a hung DNS lookup there would block us;
-                # close() lets that thread go.
-                loop.close()
-
-    def submit(self, coro: Coroutine[Any, Any, Any]) -> concurrent.futures.Future[Any]:
-        try:
-            return asyncio.run_coroutine_threadsafe(coro, self.loop)
-        except RuntimeError:  # the loop is closed
-            coro.close()
-            raise
-
-    def close(self, timeout: float = 2.0) -> None:
-        try:
-            self.loop.call_soon_threadsafe(self.loop.stop)
-        except RuntimeError:  # already closed
-            return
-        if threading.current_thread() is not self.thread:
-            self.thread.join(timeout)
 
 
 class ChatClient:
@@ -420,7 +191,7 @@ class ChatClient:
         #: Set to False once the server rejects ``response_format``; later requests omit it.
         self.response_format_supported = True
         self._lock = threading.Lock()
-        self._transport: _Transport | None = None
+        self._transport: Transport | None = None
         self._finalizer: weakref.finalize | None = None
         self._warned: set[str] = set()
 
@@ -466,7 +237,7 @@ class ChatClient:
         if finalizer is not None:
             finalizer()
 
-    def _open(self) -> _Transport:
+    def _open(self) -> Transport:
         """The transport, started on first use (call with the lock held)."""
         if self._transport is None:
             import httpx
@@ -479,7 +250,7 @@ class ChatClient:
                 trust_env=self.trust_env,
                 limits=httpx.Limits(keepalive_expiry=_KEEPALIVE_S),
             )
-            self._transport = _Transport(http)
+            self._transport = Transport(http)
             # Holds the transport, not the client, so that the client can be collected.
             self._finalizer = weakref.finalize(self, self._transport.close)
         return self._transport
@@ -567,7 +338,7 @@ class ChatClient:
         advice cannot loop."""
         if status not in (400, 422):
             return None
-        message, param, code = _error_fields(text)
+        message, param, code = error_fields(text)
         sent = self.token_limit_param
         other = _TOKEN_PARAMS[1 - _TOKEN_PARAMS.index(sent)]
 
@@ -581,7 +352,7 @@ class ChatClient:
         if (
             "tokens" not in adapted
             and rejects(sent)
-            and (other in message or _UNSUPPORTED.search(message))
+            and (other in message or UNSUPPORTED.search(message))
         ):
             adapted.add("tokens")
             self.token_limit_param = other
@@ -593,7 +364,7 @@ class ChatClient:
             "temperature" not in adapted
             and self.temperature is not None
             and rejects("temperature")
-            and (code == "unsupported_value" or _UNSUPPORTED.search(message))
+            and (code == "unsupported_value" or UNSUPPORTED.search(message))
         ):
             adapted.add("temperature")
             self.temperature = None
@@ -604,7 +375,7 @@ class ChatClient:
         if (
             send_format
             and "response_format" not in adapted
-            and not (_UNSUPPORTED.search(message) and not _FORMAT_WORDS.search(message))
+            and not (UNSUPPORTED.search(message) and not FORMAT_WORDS.search(message))
         ):
             # Servers without structured output reject the field: resend at once without
             # it (not a retry), and keep it off if that works. Not when the body says that
@@ -662,12 +433,14 @@ class ChatClient:
                     return result
                 note = self._adapt(status, seen, send_format, adapted)
                 if note is not None:
-                    call.attempts.append(Attempt(status, "rejected", elapsed, _clip(seen), note))
+                    call.attempts.append(
+                        Attempt(status, "rejected", elapsed, clip_text(seen), note)
+                    )
                     continue
-                detail = _snippet(seen)
-                message = _error_fields(seen)[0]
-                if status not in (408, 429) and _UNSUPPORTED.search(message):
-                    call.attempts.append(Attempt(status, "unsupported", elapsed, _clip(seen)))
+                detail = snippet(seen)
+                message = error_fields(seen)[0]
+                if status not in (408, 429) and UNSUPPORTED.search(message):
+                    call.attempts.append(Attempt(status, "unsupported", elapsed, clip_text(seen)))
                     raise ChatError(
                         "unsupported",
                         f"HTTP {status}: {detail}",
@@ -675,8 +448,8 @@ class ChatClient:
                         status=status,
                         attempts=call.attempts,
                     )
-                call.attempts.append(Attempt(status, "http", elapsed, _clip(seen)))
-                if not _should_retry(status, response.headers):
+                call.attempts.append(Attempt(status, "http", elapsed, clip_text(seen)))
+                if not should_retry(status, response.headers):
                     raise ChatError(
                         "http",
                         f"HTTP {status}: {detail}",
@@ -685,9 +458,9 @@ class ChatClient:
                         attempts=call.attempts,
                     )
                 kind, problem = "http", f"HTTP {status}: {detail}"
-                wait = _retry_after(response.headers)
+                wait = retry_after(response.headers)
             else:
-                call.attempts.append(Attempt(None, kind, elapsed, _clip(seen)))
+                call.attempts.append(Attempt(None, kind, elapsed, clip_text(seen)))
             retries = call.retries
             if retries >= self.max_retries:
                 raise ChatError(
@@ -719,15 +492,17 @@ class ChatClient:
             choice = data["choices"][0]
             message = choice.get("message") or {}
         except (ValueError, KeyError, IndexError, TypeError, AttributeError):
-            call.attempts.append(Attempt(response.status_code, "malformed", elapsed, _clip(text)))
+            call.attempts.append(
+                Attempt(response.status_code, "malformed", elapsed, clip_text(text))
+            )
             raise ChatError(
                 "malformed",
-                f"response body is not a chat completion: {_snippet(text)!r}",
+                f"response body is not a chat completion: {snippet(text)!r}",
                 retries=call.retries,
                 status=response.status_code,
                 attempts=call.attempts,
             ) from None
-        call.attempts.append(Attempt(response.status_code, None, elapsed, _clip(text)))
+        call.attempts.append(Attempt(response.status_code, None, elapsed, clip_text(text)))
         content = message.get("content")
         if isinstance(content, list):  # some servers send content parts
             content = "".join(p.get("text", "") for p in content if isinstance(p, dict))

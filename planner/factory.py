@@ -14,13 +14,12 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from planner.asynchronous import AsyncPlanner
+from planner.assembly import build_lvlm_planner, wrap
 from planner.base import Planner
-from planner.client import ChatBackend, ChatClient
-from planner.lvlm import LVLMPlanner
+from planner.client import ChatClient
 from planner.parse import StructuredOutput
 from planner.prompt import PromptBuilder
-from planner.recording import RecordingClient, ReplayPlanner
+from planner.recording import ReplayPlanner
 
 _FACTORIES: dict[str, Callable[..., Planner]] = {}
 
@@ -64,36 +63,6 @@ def make_planner(kind: str, **kwargs: Any) -> Planner:
     except KeyError:
         raise ValueError(f"unknown planner kind {kind!r}; known: {list(planner_kinds())}") from None
     return factory(**kwargs)
-
-
-def _wrap(planner: LVLMPlanner, asynchronous: bool) -> Planner:
-    return AsyncPlanner(planner) if asynchronous else planner
-
-
-def build_lvlm_planner(
-    backend: ChatBackend,
-    *,
-    record: str | Path | None = None,
-    store_images: bool = False,
-    structured_output: StructuredOutput = "json_schema",
-    memory_size: int = 3,
-    deadline_s: float | None = None,
-    asynchronous: bool = False,
-    **prompt_options: Any,
-) -> Planner:
-    """An :class:`planner.lvlm.LVLMPlanner` on ``backend``, recorded to ``record`` when
-    given, in a background thread when ``asynchronous`` (the part every LVLM kind
-    shares)."""
-    if record is not None:
-        backend = RecordingClient(backend, record, store_images=store_images)
-    planner = LVLMPlanner(
-        backend,
-        prompt=PromptBuilder(**prompt_options),
-        structured_output=structured_output,
-        memory_size=memory_size,
-        deadline_s=deadline_s,
-    )
-    return _wrap(planner, asynchronous)
 
 
 def openai_planner(
@@ -174,7 +143,7 @@ def replay_planner(
         structured_output=structured_output,
         memory_size=memory_size,
     )
-    return _wrap(planner, asynchronous)
+    return wrap(planner, asynchronous)
 
 
 def offline_planner(**kwargs: Any) -> Planner:

@@ -25,6 +25,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from planner.assembly import build_lvlm_planner
 from planner.client import ChatClient, ChatError, ChatResult, Messages
 from planner.local_models import DEFAULT_MODEL, find_model
 from planner.local_server import LocalServer
@@ -170,8 +171,6 @@ def local_planner(
         names the ``pip install`` command).
       planner.local_server.LocalServerError: the server did not start in time.
     """
-    from planner.factory import build_lvlm_planner
-
     found = find_model(model, gguf)
     server = LocalServer(
         found, threads=threads, n_ctx=n_ctx, cpus=cpus, startup_timeout_s=startup_timeout_s
