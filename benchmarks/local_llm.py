@@ -40,6 +40,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--layout", choices=("stable", "paper"), default="stable")
     p.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 108)))
     p.add_argument("--threads", type=int, default=1, help="server threads (1)")
+    p.add_argument(
+        "--reasoning-chars",
+        type=int,
+        default=None,
+        help="bound on the reply's reasoning (default: the local planner's, 300)",
+    )
     p.add_argument("--cpus", default="first", help="cores for this process (first)")
     return p.parse_args(argv)
 
@@ -73,8 +79,14 @@ def main(argv: list[str] | None = None) -> int:
             for name, text in PAPER_LAYOUT.items():
                 (Path(tmp) / name).write_text(text)
             templates = tmp
+        extra = {} if args.reasoning_chars is None else {"reasoning_chars": args.reasoning_chars}
         with make_planner(
-            "local", model=args.model, gguf=args.gguf, threads=args.threads, templates=templates
+            "local",
+            model=args.model,
+            gguf=args.gguf,
+            threads=args.threads,
+            templates=templates,
+            **extra,
         ) as planner:
             rows = []
             for obs in observations:
