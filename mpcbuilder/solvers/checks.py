@@ -1,7 +1,9 @@
-"""Host-side checks shared by the solvers' public steps (before any compiled code runs).
+"""What the solvers share outside their maths: host-side checks and per-input defaults.
 
 A public ``step`` validates what it is given in microseconds on the host and names the
-culprit; inside ``jit`` its values are tracers, and the pure step runs unchecked.
+culprit; inside ``jit`` its values are tracers, and the pure step runs unchecked. A
+per-input number left unset (MPPI's noise, the shooting solver's step) defaults from the
+OCP's input space: :func:`per_input_default`.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 
 from mpcbuilder._pytree import as_float, check_shape, is_concrete, per_input
 from mpcbuilder.ocp import OCP
+from mpcbuilder.primitive import INPUTS, Array
 
 
 def traced(state: Any, x0: Mapping[str, Any]) -> bool:
@@ -59,3 +62,23 @@ def checked_x0(
     per_input(owner, field[0], field[1], ocp.n_u)
     check_inputs(f"{owner}.step", ocp, state.nominal, state.u_prev)
     return x0
+
+
+def per_input_default(ocp: OCP, field: str, house: Any, fraction: float) -> Array:
+    """A per-input number for ``ocp``: ``house`` for the paper's ``("a", "delta")``
+    inputs, else ``fraction`` of each input's range ``u_max - u_min``.
+
+    Raises:
+      ValueError: the bounds are concrete and not finite (``field`` must be given then).
+    """
+    if ocp.model.input_names is not None and tuple(ocp.model.input_names) == INPUTS:
+        return as_float(house)
+    if is_concrete(ocp.u_min) and is_concrete(ocp.u_max):
+        width = np.asarray(ocp.u_max, np.float32) - np.asarray(ocp.u_min, np.float32)
+        if not np.isfinite(width).all():
+            raise ValueError(
+                f"{field}: no default for unbounded inputs of {ocp.model.name!r} "
+                f"({ocp.input_names}); give it explicitly"
+            )
+        return (np.float32(fraction) * width).astype(np.float32)
+    return fraction * (ocp.u_max - ocp.u_min)

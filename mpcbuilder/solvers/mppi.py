@@ -43,7 +43,7 @@ from mpcbuilder._pytree import (
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
 from mpcbuilder.primitive import INPUTS, Array
-from mpcbuilder.solvers.checks import check_inputs, checked_x0, traced
+from mpcbuilder.solvers.checks import check_inputs, checked_x0, per_input_default, traced
 
 #: Paper's sampling standard deviations for (a, delta): sqrt of the variances 2.0, 0.01.
 NOISE_STD = (math.sqrt(2.0), 0.1)
@@ -60,17 +60,7 @@ def default_noise_std(ocp: OCP) -> Array:
     Raises:
       ValueError: the bounds are concrete and not finite (give ``noise_std`` then).
     """
-    if ocp.model.input_names is not None and tuple(ocp.model.input_names) == INPUTS:
-        return as_float(NOISE_STD)
-    if is_concrete(ocp.u_min) and is_concrete(ocp.u_max):
-        width = np.asarray(ocp.u_max, np.float32) - np.asarray(ocp.u_min, np.float32)
-        if not np.isfinite(width).all():
-            raise ValueError(
-                f"MPPI.noise_std: no default for unbounded inputs of {ocp.model.name!r} "
-                f"({ocp.input_names}); give noise_std explicitly"
-            )
-        return (np.float32(NOISE_FRACTION) * width).astype(np.float32)
-    return NOISE_FRACTION * (ocp.u_max - ocp.u_min)
+    return per_input_default(ocp, "MPPI.noise_std", NOISE_STD, NOISE_FRACTION)
 
 
 def _positive_scalar(owner: str, name: str, value: Any, allow_zero: bool = False) -> None:

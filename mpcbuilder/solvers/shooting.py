@@ -40,7 +40,7 @@ from mpcbuilder._pytree import (
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Trajectory, shift
 from mpcbuilder.primitive import INPUTS, Array, Stage
-from mpcbuilder.solvers.checks import check_inputs, checked_x0, traced
+from mpcbuilder.solvers.checks import check_inputs, checked_x0, per_input_default, traced
 
 #: Default Adam step sizes for ``u = (a, delta)``. Adam's first steps move every input by
 #: about the learning rate whatever the gradient's size (its moments restart at every
@@ -62,17 +62,7 @@ def default_learning_rate(ocp: OCP) -> Array:
     Raises:
       ValueError: the bounds are concrete and not finite (give ``learning_rate`` then).
     """
-    if ocp.model.input_names is not None and tuple(ocp.model.input_names) == INPUTS:
-        return as_float(LEARNING_RATE)
-    if is_concrete(ocp.u_min) and is_concrete(ocp.u_max):
-        width = np.asarray(ocp.u_max, np.float32) - np.asarray(ocp.u_min, np.float32)
-        if not np.isfinite(width).all():
-            raise ValueError(
-                f"Shooting.learning_rate: no default for unbounded inputs of "
-                f"{ocp.model.name!r} ({ocp.input_names}); give learning_rate explicitly"
-            )
-        return (np.float32(LEARNING_RATE_FRACTION) * width).astype(np.float32)
-    return LEARNING_RATE_FRACTION * (ocp.u_max - ocp.u_min)
+    return per_input_default(ocp, "Shooting.learning_rate", LEARNING_RATE, LEARNING_RATE_FRACTION)
 
 
 @pytree_dataclass
