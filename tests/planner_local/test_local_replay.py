@@ -30,7 +30,7 @@ import pytest
 pytest.importorskip("highway_env")
 
 from benchmarks.experiment.conditions import MAIN, PlannerChoice, episode_specs  # noqa: E402
-from benchmarks.experiment.runner import RunSettings, run_experiment  # noqa: E402
+from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "smollm2"
 OUTCOMES = (
@@ -51,7 +51,7 @@ OUTCOMES = (
 )
 
 
-def test_recorded_real_model_decisions_replay_bit_for_bit(tmp_path):
+def test_recorded_real_model_decisions_replay_bit_for_bit():
     recorded = {}
     for line in (DATA / "episodes.jsonl").read_text().splitlines():
         row = json.loads(line)
@@ -59,15 +59,11 @@ def test_recorded_real_model_decisions_replay_bit_for_bit(tmp_path):
     assert {r["planner"]["model"] for r in recorded.values()} == {"smollm2"}
     choice = PlannerChoice(kind="replay", model="smollm2", vision=False, recording_dir=str(DATA))
     specs = episode_specs([MAIN], [101], ["mpcbuilder", "direct"], 300, choice, 1024)
-    result = run_experiment(
-        specs,
-        tmp_path / "episodes.jsonl",
-        workers=1,
-        settings=RunSettings(warmup="minimal", code="replay-test"),
-        progress=False,
-    )
-    assert not result.failed, result.failed[0][1] if result.failed else ""
-    replayed = {r["method"]: r for r in result.rows.values()}
+    # In this process, unpinned: the recording was made in a worker pinned to one core,
+    # and the replay reproduces it all the same (XLA:CPU's results do not depend on its
+    # thread count here), without the cost of spawning a worker.
+    settings = RunSettings(warmup="minimal", code="replay-test", pin_cores=False)
+    replayed = {spec.method: run_spec(spec, settings) for spec in specs}
     assert set(replayed) == {"mpcbuilder", "direct"}
     for method, row in replayed.items():
         want = recorded[method]
