@@ -8,7 +8,8 @@ OCP's input space: :func:`per_input_default`.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import dataclasses
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import jax
@@ -82,3 +83,39 @@ def per_input_default(ocp: OCP, field: str, house: Any, fraction: float) -> Arra
             )
         return (np.float32(fraction) * width).astype(np.float32)
     return fraction * (ocp.u_max - ocp.u_min)
+
+
+class DefaultParams:
+    """A solver's parameters with a per-input field filled in for each OCP's input space.
+
+    The filled value is a host array (the same traced leaf an explicit value gives, so
+    both compile to one program), computed once per input space and parameter object.
+
+    Args:
+      field: the parameter left as None (``"noise_std"``, ``"learning_rate"``).
+      default: the field's value for an OCP (e.g. :func:`per_input_default` partially
+        applied).
+    """
+
+    def __init__(self, field: str, default: Callable[[OCP], Array]) -> None:
+        self.field = field
+        self.default = default
+        self._cache: dict[Any, tuple[Any, Any]] = {}
+
+    def __call__(self, params: Any, ocp: OCP) -> Any:
+        """``params`` with :attr:`field` set for ``ocp`` (``params`` itself if set)."""
+        if getattr(params, self.field) is not None:
+            return params
+        names = ocp.model.input_names
+        if names is not None and tuple(names) == INPUTS:
+            key: Any = INPUTS
+        else:
+            key = (names, np.asarray(ocp.u_min).tobytes(), np.asarray(ocp.u_max).tobytes())
+        cached = self._cache.get(key)
+        if cached is None or cached[0] is not params:
+            filled = dataclasses.replace(params, **{self.field: self.default(ocp)})
+            cached = (params, filled)
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[key] = cached
+        return cached[1]

@@ -42,8 +42,14 @@ from mpcbuilder._pytree import (
 )
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
-from mpcbuilder.primitive import INPUTS, Array
-from mpcbuilder.solvers.checks import check_inputs, checked_x0, per_input_default, traced
+from mpcbuilder.primitive import Array
+from mpcbuilder.solvers.checks import (
+    DefaultParams,
+    check_inputs,
+    checked_x0,
+    per_input_default,
+    traced,
+)
 
 #: Paper's sampling standard deviations for (a, delta): sqrt of the variances 2.0, 0.01.
 NOISE_STD = (math.sqrt(2.0), 0.1)
@@ -332,7 +338,7 @@ class MPPI:
             iterations=iterations,
         )
         self._step = StructureCache(mppi_step, maxsize=cache_size, name="mppi_step")
-        self._noise: dict[Any, Any] = {}  # default noise per input space, host arrays
+        self._with_default_noise = DefaultParams("noise_std", default_noise_std)
 
     #: The pure step function, for callers that fuse it into a larger program.
     pure_step = staticmethod(mppi_step)
@@ -385,27 +391,8 @@ class MPPI:
           TypeError: a value of ``x0`` is not a number.
         """
         params = self.params if params is None else params
-        if params.noise_std is None:
-            params = self._with_default_noise(params, ocp)
+        params = self._with_default_noise(params, ocp)
         if traced(state, x0):  # called inside jit: the pure step, no nested cache
             return mppi_step(params, ocp, state, x0)
         x0 = checked_x0("MPPI", ocp, state, x0, ("noise_std", params.noise_std), check)
         return self._step(params, ocp, state, x0)
-
-    def _with_default_noise(self, params: MPPIParams, ocp: OCP) -> MPPIParams:
-        """``params`` with :func:`default_noise_std` of ``ocp`` as a host array: the same
-        traced leaf an explicit ``noise_std`` gives, so both compile to one program."""
-        import dataclasses
-
-        names = ocp.model.input_names
-        if names is not None and tuple(names) == INPUTS:
-            key: Any = INPUTS
-        else:
-            key = (names, np.asarray(ocp.u_min).tobytes(), np.asarray(ocp.u_max).tobytes())
-        cached = self._noise.get(key)
-        if cached is None or cached[0] is not params:
-            cached = (params, dataclasses.replace(params, noise_std=default_noise_std(ocp)))
-            if len(self._noise) > 64:
-                self._noise.clear()
-            self._noise[key] = cached
-        return cached[1]

@@ -39,8 +39,14 @@ from mpcbuilder._pytree import (
 )
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP, Trajectory, shift
-from mpcbuilder.primitive import INPUTS, Array, Stage
-from mpcbuilder.solvers.checks import check_inputs, checked_x0, per_input_default, traced
+from mpcbuilder.primitive import Array, Stage
+from mpcbuilder.solvers.checks import (
+    DefaultParams,
+    check_inputs,
+    checked_x0,
+    per_input_default,
+    traced,
+)
 
 #: Default Adam step sizes for ``u = (a, delta)``. Adam's first steps move every input by
 #: about the learning rate whatever the gradient's size (its moments restart at every
@@ -288,7 +294,7 @@ class Shooting:
             learning_rate=learning_rate, rho_g=rho_g, rho_h=rho_h, num_iters=num_iters
         )
         self._step = StructureCache(shooting_step, maxsize=cache_size, name="shooting_step")
-        self._lr: dict[Any, Any] = {}  # default learning rate per input space
+        self._with_default_lr = DefaultParams("learning_rate", default_learning_rate)
 
     @property
     def compilations(self) -> int:
@@ -349,28 +355,9 @@ class Shooting:
           TypeError: a value of ``x0`` is not a number.
         """
         params = self.params if params is None else params
-        if params.learning_rate is None:
-            params = self._with_default_lr(params, ocp)
+        params = self._with_default_lr(params, ocp)
         if traced(state, x0):  # called inside jit: the pure step, no nested cache
             return shooting_step(params, ocp, state, x0)
         lr = ("learning_rate", params.learning_rate)
         x0 = checked_x0("Shooting", ocp, state, x0, lr, check)
         return self._step(params, ocp, state, x0)
-
-    def _with_default_lr(self, params: ShootingParams, ocp: OCP) -> ShootingParams:
-        """``params`` with :func:`default_learning_rate` of ``ocp`` as a host array."""
-        import dataclasses
-
-        names = ocp.model.input_names
-        if names is not None and tuple(names) == INPUTS:
-            key: Any = INPUTS
-        else:
-            key = (names, np.asarray(ocp.u_min).tobytes(), np.asarray(ocp.u_max).tobytes())
-        cached = self._lr.get(key)
-        if cached is None or cached[0] is not params:
-            lr = default_learning_rate(ocp)
-            cached = (params, dataclasses.replace(params, learning_rate=lr))
-            if len(self._lr) > 64:
-                self._lr.clear()
-            self._lr[key] = cached
-        return cached[1]
