@@ -12,6 +12,8 @@ Nothing here is autouse, so the other test directories are unaffected:
   ``xllamacpp`` server), skipped with the install command as the reason where it is not
   installed, and a failure under CI (``CI`` set), which must exercise the real model;
   ``highway_observations`` are a few real highway-env scenes for it to plan on.
+* ``load_example(name)`` imports ``examples/<name>.py`` as a module, for the examples'
+  tests.
 * ``make_stage`` builds the :class:`~mpcbuilder.Stage` a primitive sees at one step, and
   ``evaluate`` is one jitted evaluator of ``(J, g, h, f)`` shared by every module, so a
   property test recompiles only when the structure it draws is new.
@@ -21,6 +23,8 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -178,3 +182,23 @@ def highway_observations():
         out.append(obs)
     adapter.close()
     return out
+
+
+# -- the examples ------------------------------------------------------------------------
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def _load_example(name: str):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    # dataclasses resolves a class's module through sys.modules, so register it first.
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def load_example():
+    """``load_example(name)``: ``examples/<name>.py`` imported as a module."""
+    return _load_example

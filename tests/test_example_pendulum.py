@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from mpcbuilder import OCP
 from mpcbuilder.testing import CHECKS, check_primitive
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pendulum_swing_up.py"
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("pendulum_swing_up", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolves the class's module through it
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_primitives_pass_the_conformance_battery():
-    ex = _load()
+def test_primitives_pass_the_conformance_battery(load_example):
+    ex = load_example("pendulum_swing_up")
     assert check_primitive(ex.Pendulum()) == CHECKS  # raises, naming the check, on failure
     assert check_primitive(ex.Upright(), partners=[ex.Pendulum()]) == CHECKS
     ocp = OCP(ex.Pendulum() + ex.Upright())
@@ -31,8 +17,8 @@ def test_primitives_pass_the_conformance_battery():
     np.testing.assert_allclose(ocp.u_max, [ex.TAU_MAX])  # the declared motor limit
 
 
-def test_swings_up_from_hanging_and_holds_upright():
-    ex = _load()
+def test_swings_up_from_hanging_and_holds_upright(load_example):
+    ex = load_example("pendulum_swing_up")
     r = ex.run(seconds=11.0, num_samples=256, seed=0)
     phi = ex.wrap(r["phi"])
     # It starts hanging and the motor alone cannot lift it: it has to swing.

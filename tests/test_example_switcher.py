@@ -2,23 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "switcher_task_change.py"
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("switcher_task_change", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolves the class's module through it
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_task_change_is_assisted_then_an_impossible_one_is_rejected():
-    ex = _load()
+def test_task_change_is_assisted_then_an_impossible_one_is_rejected(load_example):
+    ex = load_example("switcher_task_change")
     log = ex.main(num_samples=64, verbose=False)
     (t_b, name_b, word_b, n_b), (t_d, name_d, word_d, n_d) = log["events"]
     # B is infeasible at the start (2 m/s against its 1 m/s): assisted, then accepted.

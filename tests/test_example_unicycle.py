@@ -2,36 +2,23 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from mpcbuilder.testing import CHECKS, check_primitive
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "unicycle_obstacles.py"
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("unicycle_obstacles", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolves the class's module through it
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_primitives_pass_the_conformance_battery():
-    ex = _load()
+def test_primitives_pass_the_conformance_battery(load_example):
+    ex = load_example("unicycle_obstacles")
     assert check_primitive(ex.Unicycle()) == CHECKS  # raises, naming the check, on failure
     assert check_primitive(ex.Goal(), partners=[ex.Unicycle()]) == CHECKS
     assert check_primitive(ex.Obstacles(), partners=[ex.Unicycle()]) == CHECKS
     assert ex.build_ocp().inequality_names() == ("obstacles/circle[0]", "obstacles/circle[1]")
 
 
-def test_reaches_the_goal_through_the_gap_and_shooting_plans_cheaper():
-    ex = _load()
+def test_reaches_the_goal_through_the_gap_and_shooting_plans_cheaper(load_example):
+    ex = load_example("unicycle_obstacles")
     # The straight line is blocked: its midpoint lies inside the upper circle.
     assert ex.clearance(np.array([2.0, 0.0])) < 0.0
     r = ex.run(seconds=5.0, num_samples=256, seed=0)

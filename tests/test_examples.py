@@ -2,24 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    # dataclasses resolves a class's module through sys.modules, so register it first.
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_compose_custom_ocp():
-    ex = _load("compose_custom_ocp")
+def test_compose_custom_ocp(load_example):
+    ex = load_example("compose_custom_ocp")
     out = ex.main(verbose=False)
     assert set(out) == {"mppi", "shooting"}
     for name, r in out.items():
