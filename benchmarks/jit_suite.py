@@ -693,16 +693,16 @@ def case_iterations(ctx: Context) -> None:
 def case_builder(ctx: Context) -> None:
     """A full MPC Builder control step (assign, compose, check, solve, report) at K = 1024.
 
-    The paper's scene as an :class:`~mpcbuilder.Observation` (ego in lane 0, the six cars),
+    The paper's scene as an :class:`~mpcbuilder.driving.Observation` (ego in lane 0, the six cars),
     driven with IDLE (lane keep: the steady state) and with LANE_RIGHT held (a request to
     change into lane 1's gap: the switcher's checks and iOCP steps, then whatever it
     decided), with the builder and highway settings of the demo and the experiment
-    (:func:`mpcbuilder.envs.highway_setup.highway_builder`). The observation does not move,
+    (:func:`mpcbuilder.driving.envs.highway_setup.highway_builder`). The observation does not move,
     so every step solves the same scene from the last warm start. The first step of each
     command compiles and is left out; ``compile_s`` is its wall time.
     """
-    from mpcbuilder import Command, Observation
-    from mpcbuilder.envs.highway_setup import highway_builder
+    from mpcbuilder.driving import Command, Observation
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
 
     p = paper_problem()
     scene = p.scene

@@ -52,7 +52,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def scenes(seeds: list[int], steps: int = 10) -> list:
     """Real observations: each seed's scene after ``steps`` straight control steps."""
-    from mpcbuilder.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
 
     adapter = HighwayAdapter(HighwayConfig(render=False))
     out = []

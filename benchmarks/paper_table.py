@@ -300,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.experiment.report import write_report
 
     args = parse_args(argv)
-    from mpcbuilder.envs.console import configure_logging
+    from mpcbuilder.driving.envs.console import configure_logging
 
     configure_logging(args.log_level)
     default_seeds = LOCAL_LLM_SEEDS if args.planner == "local" else SEEDS

@@ -152,12 +152,12 @@ def main(argv=None) -> list[dict]:
 
     if args.small_loop_bytes != "keep":  # after pinning: the default depends on the cores
         use_small_loop_kernels(parse_loop_bytes(args.small_loop_bytes))
-    from mpcbuilder.envs import HighwayAdapter, HighwayConfig
-    from mpcbuilder.envs.console import configure_logging
+    from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs.console import configure_logging
 
     configure_logging(args.log_level)
     if args.compile_cache:
-        from mpcbuilder import enable_persistent_cache
+        from mpcbuilder.runtime import enable_persistent_cache
 
         enable_persistent_cache(args.compile_cache)
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}")
@@ -179,10 +179,10 @@ def main(argv=None) -> list[dict]:
 def _run(args, adapter, planner, out, render, vision) -> list[dict]:
     from tqdm import tqdm
 
-    from mpcbuilder.envs.episode import LoopConfig, run_episode
-    from mpcbuilder.envs.highway_setup import highway_builder
-    from mpcbuilder.envs.metrics import jsonable, summarize
-    from mpcbuilder.envs.render import annotate, plot_episode, write_animation
+    from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
+    from mpcbuilder.driving.envs.metrics import jsonable, summarize
+    from mpcbuilder.driving.envs.render import annotate, plot_episode, write_animation
 
     builder = highway_builder(num_samples=args.samples)
     if not args.no_warmup:

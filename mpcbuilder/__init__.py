@@ -5,64 +5,60 @@ Compose primitives with ``+`` (the paper's ⊕, :func:`compose`), wrap them in a
 :func:`check_feasibility`, solve with :class:`MPPI` (or :class:`Shooting`), switch
 between two OCPs safely with :class:`Switcher` (Algorithm 2), and solve B problems of
 one structure at once with :class:`BatchSolver` (:func:`stack` them first).
+
+The root holds what a user composes and solves with. Elsewhere, reached for on purpose:
+:mod:`mpcbuilder.primitives` (Table I's primitives), :mod:`mpcbuilder.driving` (the
+paper's application: commands, the assigner, :class:`~mpcbuilder.driving.MPCBuilder`, the
+highway-env loop), :mod:`mpcbuilder.solvers` (solver states and results),
+:mod:`mpcbuilder.runtime` (process-level knobs: CPU devices, XLA flags, compile caches)
+and :mod:`mpcbuilder.testing` (checks for your own primitives).
 """
 
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
-from mpcbuilder.commands import Command
-from mpcbuilder.compose import Composite, CompositionError, compose
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.iocp import Intermediate, iocp
-from mpcbuilder.jit_cache import StructureCache, enable_persistent_cache
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
-from mpcbuilder.primitive import Empty, MissingStateError, Primitive, Stage
-from mpcbuilder.report import Feedback, SwitchStatus, Violation
-from mpcbuilder.runtime import use_cpus, use_small_loop_kernels
-from mpcbuilder.scene import Observation
+from mpcbuilder.primitive import (
+    Composite,
+    CompositionError,
+    Empty,
+    MissingStateError,
+    Primitive,
+    Stage,
+    compose,
+)
+from mpcbuilder.report import Violation
 from mpcbuilder.solvers.batch import BatchSolver, stack
-from mpcbuilder.solvers.mppi import MPPI, MPPIParams, MPPIResult, MPPIState
-from mpcbuilder.solvers.shooting import Shooting, ShootingParams, ShootingResult, ShootingState
-from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
+from mpcbuilder.solvers.mppi import MPPI, MPPIParams
+from mpcbuilder.solvers.shooting import Shooting, ShootingParams
+from mpcbuilder.switcher import Mode, Switcher
 
 __all__ = [
     "MPPI",
     "OCP",
     "BatchSolver",
-    "MissingStateError",
-    "Mode",
-    "SwitchResult",
-    "Switcher",
-    "SwitcherState",
-    "Command",
     "Composite",
     "CompositionError",
     "Empty",
     "Feasibility",
-    "Feedback",
     "Intermediate",
     "MPPIParams",
-    "MPPIResult",
-    "MPPIState",
-    "Observation",
+    "MissingStateError",
+    "Mode",
     "Penalty",
     "Primitive",
     "Shooting",
     "ShootingParams",
-    "ShootingResult",
-    "ShootingState",
     "Stage",
-    "StructureCache",
-    "SwitchStatus",
+    "Switcher",
     "Trajectory",
     "Violation",
     "check_feasibility",
-    "convert_fields",
-    "enable_persistent_cache",
     "compose",
+    "convert_fields",
     "iocp",
     "pytree_dataclass",
     "shift",
     "stack",
     "static",
-    "use_cpus",
-    "use_small_loop_kernels",
 ]

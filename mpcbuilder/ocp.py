@@ -34,8 +34,7 @@ from mpcbuilder._pytree import (
     pytree_dataclass,
     static,
 )
-from mpcbuilder.compose import CompositionError, compose
-from mpcbuilder.primitive import U_MAX, U_MIN, Array, Primitive, Stage
+from mpcbuilder.primitive import U_MAX, U_MIN, Array, CompositionError, Primitive, Stage, compose
 
 __all__ = ["OCP", "Penalty", "Trajectory", "shift", "U_MIN", "U_MAX"]  # U_*: compatibility
 

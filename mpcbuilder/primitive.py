@@ -1,4 +1,4 @@
-"""The MPC primitive P = (X, f, J, g, h) of the paper (eq. 8) and what it sees per step.
+"""The MPC primitive P = (X, f, J, g, h) of the paper (eq. 8) and the operator ⊕ (eq. 6-7).
 
 A primitive owns a (possibly empty) slice of the state, gives the dynamics of that slice
 under the shared input ``u`` (the highway primitives' ``u = (a, delta)``), and contributes
@@ -10,82 +10,34 @@ rate terms of Table I) and the composite state derivative ``f(x_k, u_k)`` (for
 
 Concrete primitives are frozen pytree dataclasses (see :mod:`mpcbuilder._pytree`): numbers
 are leaves, names and dimensions are static.
+
+``compose(p1, ..., pM)`` is the primitive with X = X_1 × ... × X_M, f = f_1 × ... × f_M,
+J = Σ J_i, and g, h the concatenation of the parts' constraints, in order. Nested
+compositions are flattened and empty primitives dropped, so ⊕ is associative and has the
+empty primitive as identity *structurally*, not only numerically.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
+from typing import ClassVar
 
-import jax
 import jax.numpy as jnp
 
 from mpcbuilder._pytree import DTYPE, pytree_dataclass, static
-
-if TYPE_CHECKING:  # pragma: no cover
-    from mpcbuilder.compose import Composite
-
-Array = jax.Array
-State = Mapping[str, Array]
-Shape = tuple[int, ...]
-
-#: Index of the acceleration and of the steering angle in the shared input ``u``.
-A, DELTA = 0, 1
-#: The shared input space of the highway primitives (house convention ``u = (a, delta)``).
-INPUTS = ("a", "delta")
-#: highway-env's actuator box for ``(a, delta)``: ±5 m/s² and ±π/4 rad. Declared by
-#: :class:`~mpcbuilder.primitives.KinematicBicycle` (``input_bounds``), not a default of
-#: :class:`~mpcbuilder.OCP`.
-U_MIN = (-5.0, -math.pi / 4)
-U_MAX = (5.0, math.pi / 4)
-
-
-class Stage(NamedTuple):
-    """Everything a primitive may read at horizon step ``k``.
-
-    Attributes:
-      x: the composite state at step k, one array per state name.
-      u: the input ``u_k``, shape ``(n_u,)``.
-      u_prev: the input ``u_{k-1}``, shape ``(n_u,)``; at ``k = 0`` the input applied last.
-      dx: the composite state derivative ``f(x_k, u_k)``, one array per state name.
-      t: time since the start of the horizon, ``k * dt``.
-      dt: the discretisation step ``Delta tau``.
-      terminal: True at the terminal stage ``k = N``. A Python bool inside an OCP's rollout,
-        but a traced one when a Stage is passed through ``jit``: use ``jnp.where``.
-    """
-
-    x: State
-    u: Array
-    u_prev: Array
-    dx: State
-    t: Array
-    dt: Array
-    terminal: bool = False
-
-    def rate(self) -> Array:
-        """The input rate ``(u_k - u_{k-1}) / dt`` (Table I's ``a_dot``, ``delta_dot``)."""
-        return (self.u - self.u_prev) / self.dt
-
-
-class MissingStateError(KeyError, ValueError):
-    """An initial state is neither in ``x0`` nor carried by its primitive.
-
-    A ``KeyError`` (what it always was) and a ``ValueError`` (what every other refusal of
-    a bad ``x0`` is)."""
-
-    def __str__(self) -> str:  # KeyError would print the message's repr
-        return str(self.args[0]) if self.args else ""
-
-
-def _missing_message(name: str, owner: str, x0: Mapping[str, Any]) -> str:
-    import difflib
-
-    base = name.rsplit("/", 1)[-1]
-    given = sorted(str(k) for k in x0)
-    msg = f"initial state {name!r} of {owner!r} missing: give it in x0 (x0 has {given}"
-    close = difflib.get_close_matches(base, given, n=1)
-    return msg + (f"; did you mean {close[0]!r}?)" if close else ")")
+from mpcbuilder.stage import (  # noqa: F401  (re-exported: primitives import them from here)
+    DELTA,
+    INPUTS,
+    U_MAX,
+    U_MIN,
+    A,
+    Array,
+    MissingStateError,
+    Shape,
+    Stage,
+    State,
+    _missing_message,
+)
 
 
 class Primitive:
@@ -206,9 +158,7 @@ class Primitive:
 
     # ----- algebra --------------------------------------------------------------------
     def __add__(self, other: Primitive) -> Composite:
-        """``p + q`` is the paper's ``p ⊕ q``; it only calls :func:`mpcbuilder.compose`."""
-        from mpcbuilder.compose import compose
-
+        """``p + q`` is the paper's ``p ⊕ q``; it only calls :func:`compose`."""
         if not isinstance(other, Primitive):
             return NotImplemented
         return compose(self, other)
@@ -238,3 +188,173 @@ class Empty(Primitive):
     """The empty primitive: no state, zero cost, no constraints; the identity of ⊕."""
 
     name: str = static("empty")
+
+
+class CompositionError(ValueError):
+    """Raised when primitives cannot be composed (state or input conflicts)."""
+
+
+@pytree_dataclass
+class Composite(Primitive):
+    """The ⊕-composition of primitives. Build it with :func:`compose` or ``p + q``."""
+
+    members: tuple[Primitive, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check(self.members)
+
+    @property
+    def name(self) -> str:
+        return "+".join(p.name for p in self.members) or "empty"
+
+    @property
+    def input_names(self) -> tuple[str, ...] | None:  # type: ignore[override]
+        for p in self.members:
+            if p.input_names is not None:
+                return p.input_names
+        return None
+
+    @property
+    def input_bounds(self):  # type: ignore[override]
+        """The intersection of the boxes the members declare (None if none declares one)."""
+        boxes = [p.input_bounds for p in self.members if p.input_bounds is not None]
+        if not boxes:
+            return None
+        if len(boxes) == 1:
+            return boxes[0]
+        lo = tuple(max(vals) for vals in zip(*(b[0] for b in boxes), strict=True))
+        hi = tuple(min(vals) for vals in zip(*(b[1] for b in boxes), strict=True))
+        return lo, hi
+
+    def parts(self) -> tuple[Primitive, ...]:
+        return self.members
+
+    def state_spec(self) -> dict[str, Shape]:
+        spec: dict[str, Shape] = {}
+        for p in self.members:
+            spec.update(p.state_spec())
+        return spec
+
+    def required_states(self) -> dict[str, Shape]:
+        owned = self.state_spec()
+        req: dict[str, Shape] = {}
+        for p in self.members:
+            for k, v in p.required_states().items():
+                if k not in owned:
+                    req[k] = v
+        return req
+
+    def inequality_names(self) -> tuple[str, ...]:
+        return tuple(f"{p.name}/{n}" for p in self.members for n in p.inequality_names())
+
+    def equality_names(self) -> tuple[str, ...]:
+        return tuple(f"{p.name}/{n}" for p in self.members for n in p.equality_names())
+
+    def initial_state(self) -> dict[str, Array]:
+        out: dict[str, Array] = {}
+        for p in self.members:
+            out.update(p.initial_state())
+        return out
+
+    def initial_state_from(self, x0) -> dict[str, Array]:
+        out: dict[str, Array] = {}
+        for p in self.members:  # per member, so a missing state names its owner
+            out.update(p.initial_state_from(x0))
+        return out
+
+    def dynamics(self, x: State, u: Array) -> dict[str, Array]:
+        out: dict[str, Array] = {}
+        for p in self.members:
+            out.update(p.dynamics(x, u))
+        return out
+
+    def cost(self, s: Stage) -> Array:
+        total = jnp.zeros((), DTYPE)
+        for p in self.members:
+            total = total + p.cost(s)
+        return total
+
+    def inequality(self, s: Stage) -> Array:
+        return _concat([p.inequality(s) for p in self.members])
+
+    def equality(self, s: Stage) -> Array:
+        return _concat([p.equality(s) for p in self.members])
+
+    def constraint_groups(self, s: Stage) -> list[tuple[Array, Array]]:
+        return [grp for p in self.members for grp in p.constraint_groups(s)]
+
+
+def _concat(vs: list[Array]) -> Array:
+    vs = [jnp.reshape(v, (-1,)) for v in vs]
+    if not vs:
+        return jnp.zeros((0,), DTYPE)
+    return jnp.concatenate(vs)
+
+
+def compose(*primitives: Primitive) -> Composite:
+    """Compose primitives with ⊕ (paper eq. 7). ``p + q`` calls this.
+
+    Args:
+      *primitives: the primitives, in order; their constraint vectors are concatenated in
+        this order.
+
+    Returns:
+      A :class:`Composite` primitive.
+
+    Raises:
+      CompositionError: two parts own the same state name, a state is read with a shape
+        different from the one it is owned with, or the parts disagree on the input space.
+
+    Example:
+      >>> from mpcbuilder.primitives import KinematicBicycle, LaneKeep
+      >>> ocp_model = compose(KinematicBicycle(), LaneKeep(y_ref=0.0))
+      >>> sorted(ocp_model.state_spec())
+      ['theta', 'v', 'x', 'y']
+    """
+    flat: list[Primitive] = []
+    for p in primitives:
+        if not isinstance(p, Primitive):
+            raise CompositionError(f"compose() takes primitives, got {type(p).__name__}")
+        for q in p.parts():
+            if not isinstance(q, Empty):
+                flat.append(q)
+    return Composite(tuple(flat))
+
+
+def _check(members: tuple[Primitive, ...]) -> None:
+    if not all(isinstance(m, Primitive) for m in members):
+        return  # unflatten placeholders during tree transformations
+    owner: dict[str, tuple[str, Shape]] = {}
+    for p in members:
+        for name, shape in p.state_spec().items():
+            if name in owner:
+                prev, prev_shape = owner[name]
+                detail = (
+                    f"shapes {prev_shape} and {shape}" if prev_shape != shape else f"shape {shape}"
+                )
+                raise CompositionError(
+                    f"state {name!r} is claimed by both {prev!r} and {p.name!r} ({detail}); "
+                    "each state must have exactly one owner"
+                )
+            owner[name] = (p.name, tuple(shape))
+    for p in members:
+        for name, shape in p.required_states().items():
+            if name in owner and owner[name][1] != tuple(shape):
+                raise CompositionError(
+                    f"{p.name!r} reads state {name!r} with shape {tuple(shape)}, but "
+                    f"{owner[name][0]!r} owns it with shape {owner[name][1]}"
+                )
+    inputs = {p.name: p.input_names for p in members if p.input_names is not None}
+    if len(set(inputs.values())) > 1:
+        raise CompositionError(f"primitives disagree on the input space: {inputs}")
+    for p in members:
+        box = p.input_bounds
+        if box is None:
+            continue
+        names = p.input_names
+        n_u = len(names) if names is not None else None
+        if len(box) != 2 or (n_u is not None and any(len(b) != n_u for b in box)):
+            raise CompositionError(
+                f"{p.name!r}.input_bounds must be (u_min, u_max) with one value per input "
+                f"of {names}, got {box!r}"
+            )

@@ -1,11 +1,8 @@
-"""What MPC Builder tells its caller (and the planner) about a command."""
+"""A constraint violation, as a feasibility check reports it (:class:`Violation`)."""
 
 from __future__ import annotations
 
 import dataclasses
-import enum
-
-from mpcbuilder.commands import Command
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,36 +29,3 @@ class Violation:
             f"{self.kind} constraint {self.constraint} violated by {self.amount:.2f} "
             f"at horizon step {self.step}"
         )
-
-
-class SwitchStatus(enum.StrEnum):
-    """Outcome of the MPC Switcher for the commanded task (Algorithm 2)."""
-
-    FEASIBLE = "feasible"  # the target OCP passed the check and is being solved
-    ASSISTED = "assisted"  # the iOCP is steering towards the target's feasible set
-    REJECTED = "rejected"  # n_max iOCP steps passed: reverted to the previous OCP
-
-
-@dataclasses.dataclass(frozen=True)
-class Feedback:
-    """Feasibility feedback for the last command, for the task planner (Section IV-B).
-
-    Attributes:
-      command: the command this feedback is about.
-      status: feasible, assisted or rejected.
-      iocp_steps: consecutive iOCP steps so far (assisted) or used before rejection.
-      violation: the structured reason when the target was infeasible, else None.
-    """
-
-    command: Command
-    status: SwitchStatus
-    iocp_steps: int = 0
-    violation: Violation | None = None
-
-    def describe(self) -> str:
-        text = f"{self.command.value}: {self.status.value}"
-        if self.status is SwitchStatus.ASSISTED:
-            text += f" (intermediate OCP for {self.iocp_steps} steps)"
-        if self.violation is not None:
-            text += f"; {self.violation.describe()}"
-        return text

@@ -1,4 +1,5 @@
-"""Process-level CPU placement for XLA:CPU: which cores a JAX process may use.
+"""Process-level knobs: which cores a JAX process may use, XLA:CPU's loop kernels, and the
+compile caches (:class:`StructureCache`, :func:`enable_persistent_cache`, re-exported).
 
 Why this exists: XLA:CPU sizes its thread pool from the process's CPU affinity when the
 backend starts, and splits elementwise kernels across that pool. An MPPI step is hundreds
@@ -26,6 +27,18 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+
+from mpcbuilder.jit_cache import StructureCache, enable_persistent_cache
+
+__all__ = [
+    "StructureCache",
+    "available_cpus",
+    "enable_persistent_cache",
+    "parse_cpus",
+    "parse_loop_bytes",
+    "use_cpus",
+    "use_small_loop_kernels",
+]
 
 
 def available_cpus() -> tuple[int, ...]:

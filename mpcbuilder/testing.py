@@ -43,9 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpcbuilder._pytree import DTYPE
-from mpcbuilder.compose import compose
 from mpcbuilder.ocp import OCP
-from mpcbuilder.primitive import INPUTS, Array, Primitive, Stage
+from mpcbuilder.primitive import INPUTS, Array, Primitive, Stage, compose
 
 #: Default values of the ego states in the test stage: slightly off the lane centre,
 #: slightly yawed, at highway speed, so no term of a built-in cost is trivially zero.

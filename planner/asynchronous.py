@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.commands import Command
-from mpcbuilder.report import Feedback
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.feedback import Feedback
+from mpcbuilder.driving.scene import Observation
 from planner.base import Decision, Planner
 from planner.client import ReplayMissError
 

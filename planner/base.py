@@ -12,9 +12,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Protocol, runtime_checkable
 
-from mpcbuilder.commands import Command
-from mpcbuilder.report import Feedback
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.feedback import Feedback
+from mpcbuilder.driving.scene import Observation
 
 
 @dataclasses.dataclass(frozen=True)

@@ -29,10 +29,10 @@ Rules, in order, at each call of :meth:`HurriedDriverPlanner.plan`:
 ``safety_instruction`` selects the default recklessness for the paper's two prompt conditions.
 
 Calibration of :data:`DEFAULT_RECKLESSNESS`, first in a stand-in loop.
-Measured with :func:`mpcbuilder.envs.calibration.measure_unsafe_fraction` (run it with
-``python -m mpcbuilder.envs.calibration``): the adapter's default scenario (3 lanes, 40
+Measured with :func:`benchmarks.calibration.measure_unsafe_fraction` (run it with
+``python -m benchmarks.calibration``): the adapter's default scenario (3 lanes, 40
 vehicles of which 10 behind, density 2, 50 s, continuous 20 Hz); the ego driven by
-:class:`~mpcbuilder.envs.calibration.SimpleDriver` (IDM, v0 = 30 m/s, T = 1 s, plus
+:class:`~benchmarks.calibration.SimpleDriver` (IDM, v0 = 30 m/s, T = 1 s, plus
 highway-env's own lane-change steering law); the planner called every 20 control steps
 (1 Hz) plus any assist steps; a lane change unsafe at its decision held for up to 50 steps
 while the speed is nudged to open the gap, then executed (feedback FEASIBLE) or dropped
@@ -71,11 +71,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mpcbuilder.commands import Command
-from mpcbuilder.envs.gaps import SAFE_LANE_CHANGE_GAP, LaneGaps, lane_gaps, unsafe_at_decision
-from mpcbuilder.menu import MenuEntry, Verdict
-from mpcbuilder.report import Feedback, SwitchStatus
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.envs.gaps import (
+    SAFE_LANE_CHANGE_GAP,
+    LaneGaps,
+    lane_gaps,
+    unsafe_at_decision,
+)
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.driving.menu import MenuEntry, Verdict
+from mpcbuilder.driving.scene import Observation
 from planner.base import Decision
 
 __all__ = [
@@ -354,7 +359,7 @@ class HurriedDriverPlanner:
             "recklessness": self.recklessness,
             # Too-small gaps met in this decision, each a chance to be reckless: lets a
             # calibration predict the unsafe fraction for another recklessness without
-            # Bernoulli noise (see mpcbuilder.envs.calibration).
+            # Bernoulli noise (see benchmarks.calibration).
             "gap_draws": self._gap_draws,
         }
         if gaps is not None:

@@ -21,10 +21,10 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from mpcbuilder.commands import Command
-from mpcbuilder.menu import MenuEntry
-from mpcbuilder.report import Feedback, SwitchStatus
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.driving.menu import MenuEntry
+from mpcbuilder.driving.scene import Observation
 from planner.accounting import EpisodeStats
 from planner.base import Decision
 from planner.client import ChatBackend, ChatError, ChatResult, ReplayMissError

@@ -15,7 +15,7 @@ import re
 from collections.abc import Sequence
 from typing import Any, Literal
 
-from mpcbuilder.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.commands import MPC_COMMANDS, Command
 
 #: ``response_format`` modes: a strict JSON schema, any JSON object, or none (prompt only).
 StructuredOutput = Literal["json_schema", "json_object"] | None

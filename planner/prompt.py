@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.commands import MPC_COMMANDS, Command
-from mpcbuilder.report import Feedback
-from mpcbuilder.scene import VEHICLE_LENGTH, Observation
+from mpcbuilder.driving.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.feedback import Feedback
+from mpcbuilder.driving.scene import VEHICLE_LENGTH, Observation
 from planner.png import png_data_url
 
 #: The user instruction of the paper's experiments (Section V-A).

@@ -171,7 +171,7 @@ def smollm2():
 def highway_observations():
     """Real highway-env observations: a few scenes, after one second of straight driving."""
     pytest.importorskip("highway_env")
-    from mpcbuilder.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
 
     adapter = HighwayAdapter(HighwayConfig(render=False))
     out = []

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.scene import Observation
 
 LANES = np.array([0.0, 4.0, 8.0])
 

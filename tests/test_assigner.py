@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from mpcbuilder import Command
-from mpcbuilder.assigner import HighwayAssigner
+from mpcbuilder.driving import Command
+from mpcbuilder.driving.assigner import HighwayAssigner
+from mpcbuilder.driving.scene import Observation
+from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.primitives import AdaptiveCruise, ConstantSpeed, LaneChange, LaneKeep
-from mpcbuilder.scene import Observation
-from mpcbuilder.tasks import Task, TaskRefused, resolve
 
 LANES = (0.0, 4.0, 8.0)
 

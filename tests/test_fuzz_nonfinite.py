@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from mpcbuilder import MPPI, OCP, Command, Observation, Shooting, check_feasibility
+from mpcbuilder import MPPI, OCP, Shooting, check_feasibility
+from mpcbuilder.driving import Command, Observation
 from mpcbuilder.primitives import ConstantSpeed, KinematicBicycle, LaneKeep
 
 N = 6
@@ -100,7 +101,7 @@ BUILDER = None
 def _builder():
     global BUILDER
     if BUILDER is None:
-        from mpcbuilder.envs.highway_setup import highway_builder
+        from mpcbuilder.driving.envs.highway_setup import highway_builder
 
         BUILDER = highway_builder(num_samples=64)
     return BUILDER

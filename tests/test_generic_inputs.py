@@ -7,17 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpcbuilder import (
-    MPPI,
-    OCP,
-    CompositionError,
-    Observation,
-    Primitive,
-    Shooting,
-    check_feasibility,
-)
+from mpcbuilder import MPPI, OCP, CompositionError, Primitive, Shooting, check_feasibility
 from mpcbuilder import feasibility as feasibility_module
 from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
+from mpcbuilder.driving import Observation
 from mpcbuilder.primitives import ConstantSpeed, KinematicBicycle, LaneKeep
 from mpcbuilder.solvers.mppi import MPPIParams
 from mpcbuilder.solvers.shooting import ShootingParams

@@ -9,11 +9,11 @@ import pytest
 
 pytest.importorskip("highway_env")
 
-from mpcbuilder import Command, SwitchStatus  # noqa: E402
-from mpcbuilder.envs import HighwayAdapter, HighwayConfig  # noqa: E402
-from mpcbuilder.envs.episode import LoopConfig, run_episode  # noqa: E402
-from mpcbuilder.envs.highway_setup import highway_builder  # noqa: E402
-from mpcbuilder.envs.metrics import summarize  # noqa: E402
+from mpcbuilder.driving import Command, SwitchStatus
+from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
+from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E402
+from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
+from mpcbuilder.driving.envs.metrics import summarize  # noqa: E402
 from planner.base import Decision  # noqa: E402
 
 LANES = np.array([0.0, 4.0, 8.0])
@@ -133,7 +133,7 @@ def test_lane_change_into_closed_gap_is_assisted_or_rejected_never_unsafe(builde
         obs, info = adapter.step(float(u[0]), float(u[1]))
         assert not info.crashed
         ys.append(obs.ego[1])
-        from mpcbuilder.envs.gaps import lane_gaps
+        from mpcbuilder.driving.envs.gaps import lane_gaps
 
         gaps.append(lane_gaps(obs, 0).min_gap)
     assert statuses[0] is SwitchStatus.ASSISTED
@@ -172,7 +172,7 @@ def test_demo_runs_end_to_end(tmp_path):
         ]
     )
     summary = json.loads((tmp_path / "episode_0.json").read_text())
-    from mpcbuilder.envs.metrics import jsonable
+    from mpcbuilder.driving.envs.metrics import jsonable
 
     assert summary == json.loads(json.dumps(jsonable(summaries[0])))
     assert summary["seed"] == 0 and summary["steps"] == 60 and summary["planner"] == "offline"

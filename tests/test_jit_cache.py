@@ -9,9 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpcbuilder import OCP, StructureCache
+from mpcbuilder import OCP
 from mpcbuilder.jit_cache import PACK_MAX
 from mpcbuilder.primitives import ConstantSpeed, KinematicBicycle, SurroundingVehicles
+from mpcbuilder.runtime import StructureCache
 
 pytestmark = pytest.mark.usefixtures("strict_ranks")
 

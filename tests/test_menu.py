@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpcbuilder.commands import MPC_COMMANDS, Command
-from mpcbuilder.envs.highway_setup import highway_builder
-from mpcbuilder.menu import Verdict
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.envs.highway_setup import highway_builder
+from mpcbuilder.driving.menu import Verdict
+from mpcbuilder.driving.scene import Observation
 from planner.prompt import PromptBuilder
 
 LANES = (0.0, 4.0, 8.0)
@@ -55,7 +55,7 @@ def test_refused_and_continuing_commands(builder):
 
 
 def test_one_compilation_per_tuple_of_structures(builder):
-    from mpcbuilder.builder import _MENU_CHECK
+    from mpcbuilder.driving.builder import _MENU_CHECK
 
     obs = _scene(4.0, [[30.0, 4.0, 20.0, 0.0]])
     builder.reset(obs)
@@ -82,8 +82,8 @@ def test_the_prompt_lists_the_menu_for_the_planners_commands(builder):
 
 def test_the_loop_refuses_a_menu_it_cannot_deliver(builder):
     pytest.importorskip("highway_env")
-    from mpcbuilder.envs import HighwayAdapter, HighwayConfig
-    from mpcbuilder.envs.episode import LoopConfig, run_episode
+    from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
 
     class NoMenu:
         def reset(self, seed=None):

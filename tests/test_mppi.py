@@ -390,7 +390,7 @@ def test_predict_false_skips_the_rollout_and_changes_nothing_else():
 
 
 def test_the_builder_refuses_a_solver_that_does_not_predict():
-    from mpcbuilder.builder import MPCBuilder
+    from mpcbuilder.driving.builder import MPCBuilder
 
     with pytest.raises(ValueError, match="predict=True"):
         MPCBuilder(solver=MPPI(num_samples=64, predict=False))

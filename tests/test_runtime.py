@@ -46,8 +46,8 @@ def test_importing_the_packages_leaves_jax_unstarted_so_pinning_works():
     # In a fresh process: import everything a script would, pin, then compute.
     core = available_cpus()[-1]
     code = (
-        "import mpcbuilder, mpcbuilder.envs, mpcbuilder.solvers, planner, os\n"
-        f"print(mpcbuilder.use_cpus({core}))\n"
+        "import mpcbuilder, mpcbuilder.runtime, mpcbuilder.driving.envs, planner, os\n"
+        f"print(mpcbuilder.runtime.use_cpus({core}))\n"
         "import jax.numpy as jnp; jnp.ones(3).sum().block_until_ready()\n"
         "print(sorted(os.sched_getaffinity(0)))\n"
     )

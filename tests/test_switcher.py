@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from mpcbuilder import MPPI, Command, SwitchStatus, check_feasibility
-from mpcbuilder.builder import MPCBuilder
+from mpcbuilder import MPPI, check_feasibility
+from mpcbuilder.driving import Command, SwitchStatus
+from mpcbuilder.driving.builder import MPCBuilder
+from mpcbuilder.driving.tasks import Task
 from mpcbuilder.switcher import Mode, switch
-from mpcbuilder.tasks import Task
 from tests.scene_sim import SceneSim
 
 K = 256

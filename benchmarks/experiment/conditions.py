@@ -358,7 +358,7 @@ def scenario_key(spec: EpisodeSpec) -> tuple[bool, bool]:
 
 def make_adapter(spec: EpisodeSpec) -> Any:
     """The highway scenario for ``spec`` (paper defaults; PID: meta-actions at 20 Hz)."""
-    from mpcbuilder.envs.highway import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
 
     discrete, render = scenario_key(spec)
     if discrete:
@@ -379,7 +379,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
     """The MPC builder for ``spec`` (None for ``pid``)."""
     if spec.builder is None:
         return None
-    from mpcbuilder.envs.highway_setup import highway_builder
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
 
     b = spec.builder
     return highway_builder(
@@ -399,7 +399,7 @@ def make_planner(spec: EpisodeSpec) -> Any:
         return HurriedDriverPlanner(
             recklessness=p["recklessness"], speed_commands=p["speed_commands"]
         )
-    from mpcbuilder.commands import MPC_COMMANDS, PID_COMMANDS
+    from mpcbuilder.driving.commands import MPC_COMMANDS, PID_COMMANDS
     from planner.factory import make_planner as factory
 
     prompt = {
@@ -438,7 +438,7 @@ def make_planner(spec: EpisodeSpec) -> Any:
 
 def make_loop_config(spec: EpisodeSpec) -> Any:
     """The loop settings (paper: 30 control steps per plan, PID planning at 1 Hz)."""
-    from mpcbuilder.envs.episode import LoopConfig
+    from mpcbuilder.driving.envs.episode import LoopConfig
 
     return LoopConfig(
         method=spec.method,

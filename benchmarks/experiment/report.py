@@ -575,7 +575,7 @@ def _definitions(steps_label: str) -> list[str]:
         "centre distance − 5 m) to the leader and the follower in the target lane stay "
         "≥ d_safe^acc − 5 m = 5 m; the minimum over the window is compared. A car belongs to "
         "a lane when its body overlaps it. The same ground-truth test for every method "
-        "(`mpcbuilder.envs.metrics`). **Safe-LC rate** = safe / executed lane changes, "
+        "(`mpcbuilder.driving.envs.metrics`). **Safe-LC rate** = safe / executed lane changes, "
         "pooled over episodes.",
         "- **Unsafe at decision**: a lane-change decision whose target-lane gap (same 5 m "
         "test, at the planning step) is too small, or whose target lane is off the road.",

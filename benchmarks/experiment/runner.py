@@ -19,7 +19,7 @@ worker happened to run before. An XLA persistent compilation cache (``jax_cache_
 :func:`mpcbuilder.enable_persistent_cache`) lets a worker load what another worker, or an
 earlier run, already compiled.
 
-Threads. Every worker is pinned to one core (:func:`mpcbuilder.use_cpus`) before its
+Threads. Every worker is pinned to one core (:func:`mpcbuilder.runtime.use_cpus`) before its
 first JAX computation, unless ``RunSettings.pin_cores`` is off. XLA:CPU sizes its thread
 pool from the affinity, so a pinned worker runs its kernels on one thread: one worker per
 core is the parallelism, a multi-threaded XLA in each would only oversubscribe the cores
@@ -69,7 +69,7 @@ from benchmarks.experiment.conditions import (
     make_planner,
     scenario_key,
 )
-from mpcbuilder.envs.metrics import jsonable, latency_percentiles_ms
+from mpcbuilder.driving.envs.metrics import jsonable, latency_percentiles_ms
 
 __all__ = [
     "NON_OUTCOME_FIELDS",
@@ -188,7 +188,7 @@ def code_fingerprint(roots: Iterable[Path] | None = None) -> str:
 
 
 def _free_road() -> Any:
-    from mpcbuilder.scene import Observation
+    from mpcbuilder.driving.scene import Observation
 
     return Observation(
         0.0, ego=(0.0, 4.0, 0.0, 25.0), vehicles=np.zeros((0, 4)), lane_centers=(0.0, 4.0, 8.0)
@@ -203,15 +203,14 @@ class _Worker:
         # Only worker processes are pinned (a pool worker gets its core, a Ray worker picks
         # one); run_spec called in a user's own process leaves that process alone.
         if settings.pin_cores and (core is not None or backend == "ray"):
-            from mpcbuilder import use_cpus
-            from mpcbuilder.runtime import available_cpus
+            from mpcbuilder.runtime import available_cpus, use_cpus
 
             if core is None:
                 cores = available_cpus()
                 core = cores[os.getpid() % len(cores)]
             self.cores = list(use_cpus(core))
         if settings.jax_cache_dir:
-            from mpcbuilder import enable_persistent_cache
+            from mpcbuilder.runtime import enable_persistent_cache
 
             enable_persistent_cache(settings.jax_cache_dir)
         self.settings = settings
@@ -244,8 +243,8 @@ class _Worker:
         return self.adapters[skey], builder, time.perf_counter() - t0
 
     def run(self, spec: EpisodeSpec) -> dict[str, Any]:
-        from mpcbuilder.envs.episode import run_episode
-        from mpcbuilder.envs.metrics import summarize
+        from mpcbuilder.driving.envs.episode import run_episode
+        from mpcbuilder.driving.envs.metrics import summarize
 
         adapter, builder, setup_s = self.resources(spec)
         planner = make_planner(spec)

@@ -2,7 +2,7 @@
 
 A seed fixes the highway-env scene (the initial positions and speeds of the ego and the 40
 other vehicles, the NPCs' IDM/MOBIL parameters), the offline planner's random draws and
-MPPI's sampling key (:func:`mpcbuilder.envs.episode.run_episode` passes one seed to all
+MPPI's sampling key (:func:`mpcbuilder.driving.envs.episode.run_episode` passes one seed to all
 three). The paper used "30 randomly generated initial positions"; its seeds are not
 published, so these are ours.
 

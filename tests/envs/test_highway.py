@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpcbuilder.commands import Command
-from mpcbuilder.envs.gaps import lane_gaps
-from mpcbuilder.envs.highway import HighwayAdapter, HighwayConfig, PixelTransform
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.envs.gaps import lane_gaps
+from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig, PixelTransform
 from mpcbuilder.primitives.bicycle import KinematicBicycle
 
 EMPTY = HighwayConfig(vehicles_count=0, n_behind=0)  # the ego alone: nothing to hit

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpcbuilder.envs.episode import DecisionRecord, EpisodeLog
-from mpcbuilder.envs.metrics import summarize
+from mpcbuilder.driving.envs.episode import DecisionRecord, EpisodeLog
+from mpcbuilder.driving.envs.metrics import summarize
 
 LANES = np.array([0.0, 4.0, 8.0])
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from chat_server import ChatServer
 
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.scene import Observation
 from planner.client import ChatClient
 
 #: A fake key: the tests look for it where it must not be.

@@ -3,7 +3,7 @@ import time
 import pytest
 from chat_server import answer, stall
 
-from mpcbuilder.commands import Command
+from mpcbuilder.driving.commands import Command
 from planner.asynchronous import AsyncPlanner
 from planner.base import Decision, Planner
 from planner.client import ReplayMissError

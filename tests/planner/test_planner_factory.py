@@ -3,7 +3,7 @@ import importlib
 
 import pytest
 
-from mpcbuilder.commands import PID_COMMANDS
+from mpcbuilder.driving.commands import PID_COMMANDS
 from planner import __all__ as public
 from planner.asynchronous import AsyncPlanner
 from planner.base import Planner

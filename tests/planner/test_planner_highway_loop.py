@@ -19,9 +19,9 @@ from png_decode import decode_png
 
 pytest.importorskip("highway_env")
 
-from mpcbuilder.envs import HighwayAdapter, HighwayConfig  # noqa: E402
-from mpcbuilder.envs.episode import LoopConfig, run_episode  # noqa: E402
-from mpcbuilder.envs.highway_setup import highway_builder  # noqa: E402
+from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
+from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E402
+from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
 from planner import make_planner  # noqa: E402
 
 STEPS = 70  # 3.5 s: plans at t = 0, after 30 and after 60 control steps (plus iOCP steps)

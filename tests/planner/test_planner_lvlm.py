@@ -21,8 +21,9 @@ from chat_server import (
 from conftest import IMAGE_SHAPE
 from png_decode import decode_data_url
 
-from mpcbuilder.commands import Command
-from mpcbuilder.report import Feedback, SwitchStatus, Violation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.report import Violation
 from planner.base import Planner
 from planner.client import ChatResult
 from planner.lvlm import LVLMPlanner

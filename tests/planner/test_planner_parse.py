@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from mpcbuilder.commands import MPC_COMMANDS, PID_COMMANDS, Command
+from mpcbuilder.driving.commands import MPC_COMMANDS, PID_COMMANDS, Command
 from planner.parse import ReplyError, parse_reply, response_format
 
 

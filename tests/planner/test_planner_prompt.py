@@ -2,9 +2,10 @@ import numpy as np
 import pytest
 from png_decode import decode_data_url
 
-from mpcbuilder.commands import PID_COMMANDS, Command
-from mpcbuilder.report import Feedback, SwitchStatus, Violation
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import PID_COMMANDS, Command
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.driving.scene import Observation
+from mpcbuilder.report import Violation
 from planner.prompt import PAPER_INSTRUCTION, MemoryEntry, PromptBuilder, Templates
 
 

@@ -13,7 +13,7 @@ import time
 import pytest
 from local_helpers import process_gone
 
-from mpcbuilder.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.commands import MPC_COMMANDS, Command
 from planner import make_planner
 from planner.local import LocalBackend
 
@@ -67,9 +67,9 @@ def test_a_server_that_dies_mid_episode_gives_counted_faults(smollm2, highway_ob
 def test_a_few_seconds_of_highway_driving_with_the_real_model(smollm2, tmp_path):
     """LVLM-MPCBuilder with SmolLM2 behind it: the episode runs, every decision is a
     command or a counted fault, nothing crashes, and the recording replays bit for bit."""
-    from mpcbuilder.envs import HighwayAdapter, HighwayConfig
-    from mpcbuilder.envs.episode import LoopConfig, run_episode
-    from mpcbuilder.envs.highway_setup import highway_builder
+    from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
 
     recording = tmp_path / "smollm2.jsonl"
     adapter = HighwayAdapter(HighwayConfig(render=False))

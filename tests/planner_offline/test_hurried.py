@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mpcbuilder.commands import Command
-from mpcbuilder.report import Feedback, SwitchStatus
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.driving.scene import Observation
 from planner.base import Planner
 from planner.hurried import DEFAULT_RECKLESSNESS, HurriedDriverPlanner, unsafe_at_decision
 
@@ -181,7 +181,7 @@ def test_unsafe_at_decision_definition():
 
 
 def test_with_a_menu_the_gap_check_is_mpc_builders_verdict():
-    from mpcbuilder.menu import MenuEntry, Verdict
+    from mpcbuilder.driving.menu import MenuEntry, Verdict
     from mpcbuilder.report import Violation
 
     closing = Violation("lane_change/gap[1]", "lane_change", 4, 1.5)

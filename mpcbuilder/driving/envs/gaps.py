@@ -29,8 +29,8 @@ import math
 
 import numpy as np
 
-from mpcbuilder.commands import Command
-from mpcbuilder.scene import VEHICLE_LENGTH, VEHICLE_WIDTH, Observation
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.scene import VEHICLE_LENGTH, VEHICLE_WIDTH, Observation
 
 #: Minimum bumper gap of a safe lane change: ``d_safe^acc - VEHICLE_LENGTH`` = 10 m - 5 m.
 SAFE_LANE_CHANGE_GAP = 5.0

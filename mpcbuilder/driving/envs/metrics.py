@@ -6,7 +6,7 @@ its *window* runs from the last step settled in ``L`` to the first step settled 
 A crossing that returns to ``L`` before settling elsewhere is an aborted lane change.
 
 **Safe lane change.** Over the whole window, the bumper gaps to the leader and to the
-follower in the target lane (:func:`mpcbuilder.envs.gaps.lane_gaps`: a car belongs to the
+follower in the target lane (:func:`mpcbuilder.driving.envs.gaps.lane_gaps`: a car belongs to the
 lane when its body overlaps it, gaps are longitudinal, centre distance minus 5 m) stay at
 least ``d_safe^acc - 5 m = 5 m``: the minimum over the window is the number compared.
 The same ground-truth definition applies to the MPC methods and to the PID baseline.
@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.envs.episode import EpisodeLog
-from mpcbuilder.envs.gaps import SAFE_LANE_CHANGE_GAP
+from mpcbuilder.driving.envs.episode import EpisodeLog
+from mpcbuilder.driving.envs.gaps import SAFE_LANE_CHANGE_GAP
 
 #: How close to a lane centre the ego must be to count as settled in it [m].
 SETTLED = 0.5

@@ -1,7 +1,7 @@
 """The Primitive Assigner (paper Section V-A): which primitives, with which numbers.
 
-From a :class:`~mpcbuilder.tasks.Task` and an :class:`~mpcbuilder.scene.Observation` the
-assigner selects
+From a :class:`~mpcbuilder.driving.tasks.Task` and an
+:class:`~mpcbuilder.driving.scene.Observation` the assigner selects
 
 * the lateral primitive: IDLE → :class:`LaneKeep` in the task's lane, lane change →
   :class:`LaneChange` to the target lane, with the target lane's leader and follower as
@@ -25,6 +25,8 @@ from typing import Protocol
 
 import numpy as np
 
+from mpcbuilder.driving.scene import Observation
+from mpcbuilder.driving.tasks import Task
 from mpcbuilder.primitive import Primitive
 from mpcbuilder.primitives import (
     AdaptiveCruise,
@@ -33,8 +35,6 @@ from mpcbuilder.primitives import (
     LaneKeep,
     SurroundingVehicles,
 )
-from mpcbuilder.scene import Observation
-from mpcbuilder.tasks import Task
 
 
 @dataclasses.dataclass(frozen=True)

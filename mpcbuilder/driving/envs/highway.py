@@ -1,7 +1,7 @@
 """highway-env adapter: the paper's congested three-lane scenario behind a small interface.
 
 :class:`HighwayAdapter` wraps highway-env's ``highway-v0`` (highway-env 1.12, gymnasium 1.x)
-and speaks mpcbuilder's vocabulary: it returns :class:`~mpcbuilder.scene.Observation` values
+and speaks mpcbuilder's vocabulary: it returns :class:`~mpcbuilder.driving.scene.Observation` values
 built from ground truth (``env.unwrapped``), takes the control ``u = (a, delta)`` in SI units
 and maps it to highway-env's ``[-1, 1]`` action box, and reports crash / off-road / time in a
 :class:`StepInfo`. Two modes:
@@ -11,7 +11,7 @@ and maps it to highway-env's ``[-1, 1]`` action box, and reports crash / off-roa
   :class:`~mpcbuilder.primitives.bicycle.KinematicBicycle` with ``dt = 0.05`` s;
 - discrete (the LVLM2PID baseline): ``DiscreteMetaAction`` with target speeds 20/25/30 m/s at
   1 Hz, driven by :meth:`HighwayAdapter.step_command` with a
-  :class:`~mpcbuilder.commands.Command`.
+  :class:`~mpcbuilder.driving.commands.Command`.
 
 highway-env spawns every vehicle ahead of the previous one and the ego first, so nothing is
 behind the ego at t = 0. The environment class here spawns ``n_behind`` NPCs before the ego.
@@ -37,9 +37,9 @@ from highway_env.envs.highway_env import HighwayEnv
 from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 
-from mpcbuilder.commands import PID_COMMANDS, Command
-from mpcbuilder.envs.gaps import LaneGaps, lane_gaps
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import PID_COMMANDS, Command
+from mpcbuilder.driving.envs.gaps import LaneGaps, lane_gaps
+from mpcbuilder.driving.scene import Observation
 
 __all__ = ["HighwayAdapter", "HighwayConfig", "PixelTransform", "StepInfo", "TrafficAroundEgoEnv"]
 
@@ -483,7 +483,7 @@ class HighwayAdapter:
         target speed through ``target_speeds``, IDLE keeps both.
 
         Args:
-          command: one of :data:`~mpcbuilder.commands.PID_COMMANDS`.
+          command: one of :data:`~mpcbuilder.driving.commands.PID_COMMANDS`.
           record_frames: also return the intermediate simulation frames (needs ``render``) in
             :attr:`StepInfo.frames`; the last frame is :meth:`render`'s after the step.
 
@@ -580,7 +580,7 @@ class HighwayAdapter:
         )
 
     def lane_gaps(self, lane: int) -> LaneGaps:
-        """Ground-truth bumper gaps and TTC in ``lane`` (:func:`mpcbuilder.envs.gaps.lane_gaps`)."""
+        """Ground-truth bumper gaps and TTC in ``lane`` (:func:`~.gaps.lane_gaps`)."""
         return lane_gaps(self.observe(image=False), lane)
 
     # -- rendering -------------------------------------------------------------------------

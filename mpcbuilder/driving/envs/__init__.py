@@ -1,8 +1,8 @@
 """Simulation environments for mpcbuilder's closed loop.
 
-:mod:`mpcbuilder.envs.gaps` (plain NumPy) is imported eagerly; the highway-env adapter
-(:mod:`mpcbuilder.envs.highway`, needs the ``highway`` extra) is imported on first use, so
-``import mpcbuilder.envs`` works without gymnasium.
+:mod:`mpcbuilder.driving.envs.gaps` (plain NumPy) is imported eagerly; the highway-env adapter
+(:mod:`mpcbuilder.driving.envs.highway`, needs the ``highway`` extra) is imported on first use, so
+``import mpcbuilder.driving.envs`` works without gymnasium.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from mpcbuilder.envs.gaps import (
+from mpcbuilder.driving.envs.gaps import (
     SAFE_LANE_CHANGE_GAP,
     LaneGaps,
     lane_gaps,
@@ -34,5 +34,5 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     if name in _HIGHWAY:
-        return getattr(importlib.import_module("mpcbuilder.envs.highway"), name)
+        return getattr(importlib.import_module("mpcbuilder.driving.envs.highway"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,7 +18,7 @@ import enum
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from mpcbuilder.commands import Command
+from mpcbuilder.driving.commands import Command
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.ocp import OCP
 from mpcbuilder.primitive import Array

@@ -1,7 +1,7 @@
 """What the controller and the planner observe: the ego, the lanes and the other vehicles.
 
 Plain NumPy on the host: an :class:`Observation` is made once per control step by an
-environment adapter (e.g. :mod:`mpcbuilder.envs.highway`) and turned into primitive
+environment adapter (e.g. :mod:`mpcbuilder.driving.envs.highway`) and turned into primitive
 numbers by the Primitive Assigner. Coordinates follow highway-env: x forward, y to the
 right (towards higher lane indices), heading positive to the right, SI units.
 """

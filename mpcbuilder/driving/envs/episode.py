@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.commands import MPC_COMMANDS, Command
-from mpcbuilder.envs.gaps import lane_gaps, unsafe_at_decision
-from mpcbuilder.envs.highway import HighwayAdapter, StepInfo
-from mpcbuilder.report import SwitchStatus
-from mpcbuilder.scene import Observation
+from mpcbuilder.driving.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.envs.gaps import lane_gaps, unsafe_at_decision
+from mpcbuilder.driving.envs.highway import HighwayAdapter, StepInfo
+from mpcbuilder.driving.feedback import SwitchStatus
+from mpcbuilder.driving.scene import Observation
 
 METHODS = ("mpcbuilder", "direct", "pid")
 _STATUS_CODE = {SwitchStatus.FEASIBLE: 0, SwitchStatus.ASSISTED: 1, SwitchStatus.REJECTED: 2}

@@ -2,14 +2,14 @@
 
 Not MPC Builder: a cheap stand-in loop for calibrating the offline planner
 (:class:`planner.hurried.HurriedDriverPlanner`) before the real closed loop exists. The ego
-is driven in the continuous :class:`~mpcbuilder.envs.highway.HighwayAdapter` by
+is driven in the continuous :class:`~mpcbuilder.driving.envs.highway.HighwayAdapter` by
 :class:`SimpleDriver` (an IDM speed rule and highway-env's own lane-change steering law), and
 lane-change decisions go through :func:`measure_unsafe_fraction`'s rough emulation of the
 MPC Switcher (Algorithm 2 with a crude iOCP): a decision that is unsafe now waits up to
 ``max_assist`` steps while the ego's speed is nudged to open the gap, then is executed
 (feedback FEASIBLE) or dropped (feedback REJECTED).
 
-Run ``python -m mpcbuilder.envs.calibration`` to print the table the planner's defaults come
+Run ``python -m benchmarks.calibration`` to print the table the planner's defaults come
 from.
 """
 
@@ -21,16 +21,16 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from mpcbuilder.commands import Command
-from mpcbuilder.envs.gaps import (
+from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.envs.gaps import (
     SAFE_LANE_CHANGE_GAP,
     lane_gaps,
     lane_members,
     unsafe_at_decision,
 )
-from mpcbuilder.envs.highway import HighwayAdapter, HighwayConfig
-from mpcbuilder.report import Feedback, SwitchStatus
-from mpcbuilder.scene import VEHICLE_LENGTH, Observation
+from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.driving.scene import VEHICLE_LENGTH, Observation
 
 __all__ = ["CalibrationResult", "SimpleDriver", "measure_unsafe_fraction"]
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcbuilder.envs.episode import EpisodeLog
-from mpcbuilder.envs.highway import PixelTransform
+from mpcbuilder.driving.envs.episode import EpisodeLog
+from mpcbuilder.driving.envs.highway import PixelTransform
 
 _STATUS_COLOUR = {"feasible": (40, 160, 40), "assisted": (230, 150, 0), "rejected": (210, 30, 30)}
 

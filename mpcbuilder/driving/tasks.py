@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from mpcbuilder.commands import Command
+from mpcbuilder.driving.commands import Command
 
 
 @dataclasses.dataclass(frozen=True)

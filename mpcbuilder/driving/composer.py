@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from mpcbuilder.assigner import Assignment
-from mpcbuilder.compose import compose
+from mpcbuilder.driving.assigner import Assignment
 from mpcbuilder.ocp import OCP
-from mpcbuilder.primitive import Primitive
+from mpcbuilder.primitive import Primitive, compose
 from mpcbuilder.primitives import KinematicBicycle
 
 

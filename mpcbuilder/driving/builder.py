@@ -15,16 +15,17 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.assigner import Assigner, HighwayAssigner
-from mpcbuilder.commands import MPC_COMMANDS, Command
-from mpcbuilder.composer import Composer
+from mpcbuilder.driving.assigner import Assigner, HighwayAssigner
+from mpcbuilder.driving.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.composer import Composer
+from mpcbuilder.driving.feedback import Feedback, SwitchStatus
+from mpcbuilder.driving.menu import MenuEntry, Verdict, check_all
+from mpcbuilder.driving.scene import Observation
+from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.jit_cache import StructureCache
-from mpcbuilder.menu import MenuEntry, Verdict, check_all
-from mpcbuilder.report import Feedback, SwitchStatus, Violation
-from mpcbuilder.scene import Observation
+from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
 from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult, ego_xy
-from mpcbuilder.tasks import Task, TaskRefused, resolve
 
 #: A lane change counts as completed once the ego is this close to the target centre [m].
 LANE_REACHED = 0.5
@@ -229,7 +230,7 @@ class MPCBuilder:
         shifted previous solution), all in one compiled call.
 
         Returns:
-          One :class:`mpcbuilder.menu.MenuEntry` per command, in order.
+          One :class:`mpcbuilder.driving.menu.MenuEntry` per command, in order.
         """
         self._require_reset()
         entries: list[MenuEntry | None] = []

@@ -17,9 +17,9 @@ both prevent contact and allow a car in the next lane; see
 
 from __future__ import annotations
 
-from mpcbuilder.assigner import HighwayAssigner
-from mpcbuilder.builder import MPCBuilder
-from mpcbuilder.composer import Composer
+from mpcbuilder.driving.assigner import HighwayAssigner
+from mpcbuilder.driving.builder import MPCBuilder
+from mpcbuilder.driving.composer import Composer
 from mpcbuilder.ocp import U_MAX, U_MIN, Penalty
 from mpcbuilder.primitives import AdaptiveCruise, ConstantSpeed, SurroundingVehicles
 from mpcbuilder.solvers.mppi import MPPI, NOISE_STD
