@@ -1,4 +1,4 @@
-"""``python -m benchmarks``: the jit benchmark suite (see :mod:`benchmarks.jit_suite`).
+"""``python -m benchmarks``: the jit benchmark suite (see :mod:`benchmarks.suite`).
 
 ``--xla-flags``, ``--cpus`` and ``--small-loop-bytes`` must reach XLA before JAX
 initialises its backend, so they are applied here, before the suite (and with it JAX) is
@@ -35,6 +35,6 @@ if __name__ == "__main__":
         from mpcbuilder.runtime import parse_loop_bytes, use_small_loop_kernels
 
         use_small_loop_kernels(parse_loop_bytes(loops))
-    from benchmarks.jit_suite import main
+    from benchmarks.suite.cli import main
 
     sys.exit(main())

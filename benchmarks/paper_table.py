@@ -5,7 +5,9 @@ Runs LVLM-MPCBuilder, LVLM2MPC and LVLM2PID on the 30 seeds of
 machine's cores (or on a Ray cluster), and writes into ``--out``:
 
 - ``episodes.jsonl``: one line per episode (seed, method, condition, every metric);
-  an interrupted run started again resumes from it, a finished one does nothing;
+  an interrupted run started again resumes from it, a finished one does nothing; an
+  episode whose worker died or that ran past ``--episode-timeout``, twice, is a failure
+  record there (with its reason), counted in the report and kept by a resume;
 - ``report.md``: Table II and Table III laid out like the paper's, ours next to the
   paper's reference values, the iOCP ablation (Fig. 7), the recklessness sweep, all
   metrics with confidence intervals, per-episode rows, definitions;
@@ -43,7 +45,6 @@ if __package__ in (None, ""):
 
 from benchmarks.experiment.conditions import (  # noqa: E402
     CONDITIONS,
-    METHOD_NAMES,
     METHODS,
     PLANNER_KINDS,
     Condition,
@@ -54,7 +55,7 @@ from benchmarks.experiment.conditions import (  # noqa: E402
 from benchmarks.experiment.runner import (  # noqa: E402
     RunSettings,
     code_fingerprint,
-    load_rows,
+    load_records,
     run_experiment,
 )
 from benchmarks.experiment.seeds import (  # noqa: E402
@@ -63,10 +64,21 @@ from benchmarks.experiment.seeds import (  # noqa: E402
     RECKLESSNESS_SWEEP,
     SEEDS,
 )
+from benchmarks.experiment.summary import (  # noqa: E402
+    comparisons,
+    planner_description,
+    print_headline,
+)
 
 #: ``--quick``: control steps per episode and default workers.
 QUICK_STEPS = 200
 QUICK_WORKERS = 2
+
+#: Default ``--episode-timeout`` per planner kind [s], for each phase of an attempt (the
+#: worker's setup, the episode). Measured on the 2-core machine class: a 50 s offline
+#: episode takes at most 25 s and a worker's first setup (full warm-up) 55 s; a local
+#: model's episode up to 470 s.
+EPISODE_TIMEOUT_S = {"offline": 600.0, "replay": 600.0, "openai": 3600.0, "local": 3600.0}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -187,12 +199,21 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="ADDRESS",
         help="run the episodes as Ray tasks: 'auto', an address, or 'local'",
     )
-    run.add_argument(
+    cache = run.add_mutually_exclusive_group()
+    cache.add_argument(
+        "--compile-cache",
         "--jax-cache",
+        dest="jax_cache",
         default=None,
         metavar="DIR",
-        help="XLA persistent compilation cache shared by the workers "
-        "(default OUT/jax_cache; 'none' to disable)",
+        help="JAX's persistent compilation cache, shared by the workers and kept for the "
+        "next run (default: $MPCBUILDER_COMPILE_CACHE, else $XDG_CACHE_HOME/mpcbuilder/jax, "
+        "else ~/.cache/mpcbuilder/jax; 'none' is --no-compile-cache)",
+    )
+    cache.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="no persistent compilation cache: every worker compiles afresh",
     )
     run.add_argument(
         "--minimal-warmup",
@@ -203,6 +224,21 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--no-pin",
         action="store_true",
         help="do not pin each worker to one core (XLA then threads each worker's kernels)",
+    )
+    run.add_argument(
+        "--episode-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="per-episode limit: a worker whose setup or episode runs longer is killed and "
+        "replaced, the episode tried once more, then recorded as failed (default: "
+        + ", ".join(f"{k} {v:g} s" for k, v in EPISODE_TIMEOUT_S.items())
+        + ": several times the longest episode measured; 0: no limit)",
+    )
+    run.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="run again the episodes the JSONL records as failed (a resume keeps them failed)",
     )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
@@ -271,31 +307,13 @@ def _planner_choice(args: argparse.Namespace) -> PlannerChoice:
     )
 
 
-def _planner_description(choice: PlannerChoice) -> str:
-    if choice.kind == "offline":
-        from planner.hurried import DEFAULT_RECKLESSNESS
-
-        with_, without = DEFAULT_RECKLESSNESS[True], DEFAULT_RECKLESSNESS[False]
-        return (
-            "the offline emulation of a hurried LVLM (`planner.hurried`; recklessness "
-            f"{with_:g} with the safety instruction, {without:g} without)"
-        )
-    vision = "image + text" if choice.vision else "text only"
-    if choice.kind == "openai":
-        return f"`{choice.model}` at {choice.base_url} ({vision})"
-    if choice.kind == "local":
-        return (
-            f"`{choice.model}` on a local llama.cpp server ({vision}; the simulator waits "
-            "for every decision, as in the paper)"
-        )
-    return f"a replay of `{choice.model}` recordings ({vision})"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run (or resume) the experiment and write the report.
 
     Returns:
-      The exit status: 0, or 1 when an episode failed (its row is missing; rerun resumes).
+      The exit status: 0, or 1 when a requested episode is recorded as failed (its
+      worker died or it timed out every attempt, or it raised; ``--retry-failed`` runs it
+      again).
     """
     from benchmarks.experiment.report import write_report
 
@@ -317,22 +335,25 @@ def main(argv: list[str] | None = None) -> int:
     specs = episode_specs(conditions, seeds, args.methods, steps, choice, args.samples)
 
     t0 = time.perf_counter()
-    failed = 0
     if args.report_only:
-        rows_all = load_rows(jsonl)
-        rows = {s.key: rows_all[s.key] for s in specs if s.key in rows_all}
+        records = load_records(jsonl)
+        rows = {s.key: records.rows[s.key] for s in specs if s.key in records.rows}
+        failures = {s.key: records.failures[s.key] for s in specs if s.key in records.failures}
     else:
-        cache = (
-            None
-            if args.jax_cache == "none"
-            else str(Path(args.jax_cache or out / "jax_cache").resolve())
-        )
+        cache = None
+        if not (args.no_compile_cache or args.jax_cache == "none"):
+            from mpcbuilder.runtime import enable_persistent_cache
+
+            # Resolves the folder and checks it is writable (warns and returns None if not).
+            cache = enable_persistent_cache(args.jax_cache)
+        print(f"compile cache: {cache or 'off'}", file=sys.stderr)
         settings = RunSettings(
             jax_cache_dir=cache,
             code=code_fingerprint(),
             # A few 200-step episodes do not meet most structures: compile those lazily.
             warmup="minimal" if args.quick or args.minimal_warmup else "full",
             pin_cores=not args.no_pin,
+            episode_timeout_s=_episode_timeout(args),
         )
         n_unique = len({s.key for s in specs})
         print(
@@ -347,14 +368,22 @@ def main(argv: list[str] | None = None) -> int:
             ray_address=args.ray,
             settings=settings,
             progress=not args.no_progress,
+            retry_failed=args.retry_failed,
         )
-        rows, failed = result.rows, len(result.failed)
+        rows, failures, failed = result.rows, result.failures, len(result.failed)
         print(
             f"ran {result.ran} episodes ({n_unique - result.ran - failed} found in the JSONL"
             f"{f', {failed} FAILED' if failed else ''}) on {result.workers} "
-            f"{result.backend} workers in {result.wall_s:.1f} s",
+            f"{result.backend} workers in {result.wall_s:.1f} s"
+            f"{f'; {result.retried} attempts retried' if result.retried else ''}",
             file=sys.stderr,
         )
+        if len(failures) > failed:
+            print(
+                f"{len(failures) - failed} episodes are recorded as failed by an earlier run "
+                "and stay so (--retry-failed runs them again)",
+                file=sys.stderr,
+            )
         if result.stale:
             print(
                 f"warning: {result.stale} of the episodes found in {jsonl} come from other "
@@ -365,52 +394,21 @@ def main(argv: list[str] | None = None) -> int:
     meta = {
         "seeds": list(seeds),
         "max_steps": steps,
-        "planner": _planner_description(choice),
+        "planner": planner_description(choice),
         "num_samples": args.samples,
-        "compare": _comparisons(args.compare, steps),
+        "compare": comparisons(args.compare, steps),
     }
-    report = write_report(out, specs, rows, conditions, meta)
+    report = write_report(out, specs, rows, conditions, meta, failures)
     print(f"report: {report} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-    _print_headline(specs, rows)
-    return 1 if failed else 0
+    print_headline(specs, rows, failures)
+    return 1 if failures else 0
 
 
-def _comparisons(dirs, steps) -> dict[str, dict[str, list[dict]]]:
-    """Other runs' main-condition rows with this run's episode length: label -> method
-    -> rows (``--compare``)."""
-    from benchmarks.experiment.planner_report import planner_label
-
-    out: dict[str, dict[str, list[dict]]] = {}
-    for d in dirs:
-        path = Path(d) / "episodes.jsonl"
-        if not path.is_file():
-            sys.exit(f"--compare {d}: no episodes.jsonl there")
-        for row in load_rows(path).values():
-            if row.get("condition") != "main" or row.get("max_steps") != steps:
-                continue
-            label = f"{planner_label(row['planner'])}, `{d}`"
-            out.setdefault(label, {}).setdefault(row["method"], []).append(row)
-    return out
-
-
-def _print_headline(specs, rows) -> None:
-    """One line per method of the main condition, for the terminal."""
-    for method in METHODS:
-        mine = [
-            rows[s.key]
-            for s in specs
-            if s.condition == "main" and s.method == method and s.key in rows
-        ]
-        if not mine:
-            continue
-        ok = sum(r["success"] for r in mine)
-        lc = sum(r["lane_changes_executed"] for r in mine)
-        safe = sum(r["safe_lane_changes"] for r in mine)
-        rate = f"{100 * safe / lc:.1f} %" if lc else "–"
-        print(
-            f"  {METHOD_NAMES[method]:>16}: success {ok}/{len(mine)}, safe LC {rate} ({safe}/{lc})",
-            file=sys.stderr,
-        )
+def _episode_timeout(args: argparse.Namespace) -> float | None:
+    """``--episode-timeout`` in seconds (None: no limit), by default the planner kind's."""
+    if args.episode_timeout is None:
+        return EPISODE_TIMEOUT_S[args.planner]
+    return args.episode_timeout if args.episode_timeout > 0 else None
 
 
 if __name__ == "__main__":

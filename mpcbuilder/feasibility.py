@@ -24,7 +24,8 @@ import numpy as np
 
 from mpcbuilder._pytree import DTYPE, as_float, check_shape, has_tracer
 from mpcbuilder.jit_cache import StructureCache
-from mpcbuilder.ocp import OCP, _owner_of, shift
+from mpcbuilder.ocp import OCP, shift
+from mpcbuilder.ocp_checks import owner_of as _owner_of
 from mpcbuilder.primitive import Array
 from mpcbuilder.report import Violation
 
@@ -76,9 +77,11 @@ class Feasibility(NamedTuple):
         i = int(self.index)
         label = names[i]
         kind = "inequality" if i < len(ocp.inequality_names()) else "equality"
+        # A composite's labels are "<primitive>/<constraint>"; a bare primitive's are not.
+        owner = label.split("/", 1)[0] if "/" in label else ocp.model.name
         return Violation(
             constraint=label,
-            primitive=label.split("/", 1)[0],
+            primitive=owner,
             step=int(self.step),
             amount=float(self.amount),
             kind=kind,

@@ -214,27 +214,54 @@ class StructureCache:
         self._cache.clear()
 
 
-def enable_persistent_cache(path: str | None = None) -> str:
-    """Opt in to JAX's persistent compilation cache, so a second process starts warm.
+def enable_persistent_cache(path: str | None = None) -> str | None:
+    """Turn on JAX's persistent compilation cache, so a second process starts warm.
+
+    The directory is, first found: ``path``; ``$MPCBUILDER_COMPILE_CACHE``;
+    ``$XDG_CACHE_HOME/mpcbuilder/jax``; ``~/.cache/mpcbuilder/jax``. It is created if
+    needed and must be writable: otherwise this warns (``RuntimeWarning``, saying why) and
+    returns None, and the process compiles as usual. JAX keys its entries by the program,
+    the JAX/XLA versions and the compile options, so a cache left by another version
+    misses rather than loads; an unreadable entry is recompiled (JAX warns).
+
+    Call it before the first compilation you want cached: JAX opens its cache once per
+    process, at the first compilation after a directory is set.
+
+    Not doctested: it changes the process's JAX configuration. Typical use, first thing in
+    a script: ``print("compile cache:", enable_persistent_cache())``.
 
     Args:
-      path: cache directory; default ``$MPCBUILDER_COMPILE_CACHE`` or
-        ``~/.cache/mpcbuilder/jax``.
+      path: cache directory (a string or path-like); None for the default above.
 
     Returns:
-      The directory used.
+      The directory used (absolute), or None when it cannot be used.
     """
     import os
+    import tempfile
+    import warnings
 
-    path = (
-        path
-        or os.environ.get("MPCBUILDER_COMPILE_CACHE")
-        or os.path.expanduser("~/.cache/mpcbuilder/jax")
-    )
-    os.makedirs(path, exist_ok=True)
+    if path is None or str(path) == "":
+        cache_home = os.environ.get("XDG_CACHE_HOME") or os.path.join("~", ".cache")
+        path = os.environ.get("MPCBUILDER_COMPILE_CACHE") or os.path.join(
+            cache_home, "mpcbuilder", "jax"
+        )
+    path = os.path.abspath(os.path.expanduser(os.fspath(path)))
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):  # writable? (os.access is True for root)
+            pass
+    except OSError as err:
+        warnings.warn(
+            f"persistent compilation cache off: cannot use {path!r} ({err}); "
+            "set MPCBUILDER_COMPILE_CACHE to a writable folder",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
     jax.config.update("jax_compilation_cache_dir", path)
     # Cache every program: a control step compiles in about a second, under JAX's default
     # threshold, yet that second is what a fresh process wants to skip.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    log.info("persistent compilation cache: %s", path)
     return path

@@ -11,104 +11,31 @@ composite dynamics out with forward Euler, ``x_{k+1} = x_k + f(x_k, u_k) Δτ``,
 The MPPI stage cost ``C_k = J_k + μ (1[g_k > 0] + 1[h_k ≠ 0])`` is
 :meth:`OCP.mppi_stage_cost`, parameterised by a :class:`Penalty`; :meth:`OCP.mppi_cost`
 sums it over one input sequence and :meth:`OCP.mppi_costs` over K of them at once.
+
+This module holds the :class:`OCP` value itself; the pieces it is made of live beside
+it, one concept each: :mod:`mpcbuilder.penalty` (:class:`Penalty`),
+:mod:`mpcbuilder.trajectory` (:class:`Trajectory`, :func:`shift`),
+:mod:`mpcbuilder.rollout` (the Euler scan), :mod:`mpcbuilder.sample_costs` (the K-sample
+costs) and :mod:`mpcbuilder.ocp_checks` (the host-side checks). ``Penalty``,
+``Trajectory`` and ``shift`` are importable from here as before.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any, Literal, NamedTuple
+from typing import Any
 
-import jax
 import jax.numpy as jnp
-import numpy as np
-from jax.flatten_util import ravel_pytree
 
-from mpcbuilder._pytree import (
-    DTYPE,
-    as_float,
-    check_shape,
-    convert_fields,
-    is_concrete,
-    is_known_zero,
-    one_vector,
-    pytree_dataclass,
-    static,
-)
+from mpcbuilder import rollout as _rollout
+from mpcbuilder import sample_costs as _sample_costs
+from mpcbuilder._pytree import DTYPE, as_float, convert_fields, pytree_dataclass, static
+from mpcbuilder.ocp_checks import check_input_use, check_numbers, checked_x0
+from mpcbuilder.penalty import Penalty
 from mpcbuilder.primitive import U_MAX, U_MIN, Array, CompositionError, Primitive, Stage, compose
+from mpcbuilder.trajectory import Trajectory, shift
 
 __all__ = ["OCP", "Penalty", "Trajectory", "shift", "U_MIN", "U_MAX"]  # U_*: compatibility
-
-
-@pytree_dataclass
-class Penalty:
-    """How MPPI turns constraints into cost (paper eq. 14), plus an opt-in shaping term.
-
-    ``C_k = J_k + μ (n_g,k + n_h,k) + quadratic * (Σ max(0, g)^2 + Σ h^2)`` where, with
-    ``count="each"`` (default), ``n_g,k`` is the *number* of violated entries of the
-    vector ``g_k`` (and ``n_h,k`` of entries with ``|h| > h_tol``); with ``count="any"``
-    each vector counts once, i.e. the indicator of "some entry is violated". Counting
-    each entry keeps a gradient of sorts when several constraints are violated at once.
-
-    Attributes:
-      mu: indicator weight μ, default 100 (the paper's value).
-      quadratic: weight of the smooth shaping term, default 0 (the paper's form). The
-        highway loop uses a small positive value: with indicators only, every sample pays
-        the same μ once a violation is unavoidable and MPPI has no direction. Whether the
-        term exists is structure (decided at construction from ``quadratic != 0``); its
-        weight is a traced number, so 1.0 → 2.0 does not recompile, 0 → 1.0 does.
-      h_tol: tolerance of the equality indicator, default 1e-3.
-      count: ``"each"`` or ``"any"`` (static).
-    """
-
-    mu: Array = 100.0
-    quadratic: Array = 0.0
-    h_tol: Array = 1e-3
-    count: Literal["each", "any"] = static("each")
-    shaped: bool | None = static(None)
-
-    def __post_init__(self) -> None:
-        if self.count not in ("each", "any"):
-            raise ValueError(f"count must be 'each' or 'any', got {self.count!r}")
-        if self.shaped is None:
-            object.__setattr__(self, "shaped", not is_known_zero(self.quadratic))
-        convert_fields(self, ("mu", "quadratic", "h_tol"))
-
-    def __call__(self, g: Array, h: Array) -> Array:
-        """The penalty of one constraint group (vectors ``g`` and ``h``)."""
-        g_viol = (g > 0).astype(DTYPE)
-        h_viol = (jnp.abs(h) > self.h_tol).astype(DTYPE)
-        if self.count == "any":
-            n = jnp.max(g_viol, initial=0.0) + jnp.max(h_viol, initial=0.0)
-        else:
-            n = jnp.sum(g_viol) + jnp.sum(h_viol)
-        out = self.mu * n
-        if self.shaped:
-            out = out + self.quadratic * (jnp.sum(jnp.maximum(g, 0.0) ** 2) + jnp.sum(h * h))
-        return out
-
-    def of(self, model: Primitive, s: Stage) -> Array:
-        """The penalty of ``model`` at stage ``s``, summed over its constraint groups."""
-        if self.count == "any":  # one indicator over the whole vector
-            return self(model.inequality(s), model.equality(s))
-        total = jnp.zeros((), DTYPE)
-        for g, h in model.constraint_groups(s):
-            if g.size or h.size:
-                total = total + self(g, h)
-        return total
-
-
-class Trajectory(NamedTuple):
-    """A rollout: states and per-stage values for ``k = 0..N`` (leading axis ``N + 1``)."""
-
-    states: dict[str, Array]
-    cost: Array  # (N + 1,) stage costs J_k
-    g: Array  # (N + 1, n_g)
-    h: Array  # (N + 1, n_h)
-
-    @property
-    def total_cost(self) -> Array:
-        """``J_{0:N} = Σ_k J_k`` (eq. 3)."""
-        return jnp.sum(self.cost)
 
 
 @pytree_dataclass
@@ -177,48 +104,8 @@ class OCP:
             raise ValueError(
                 f"OCP of {model.name!r}: horizon must be a positive int, got {self.horizon!r}"
             )
-        self._check_numbers(names)
-        _check_input_use(self)
-
-    def _check_numbers(self, names: tuple[str, ...] | None) -> None:
-        """Host-side checks of the concrete numbers (tracers pass: the OCP may be built
-        inside ``jit``)."""
-        who = f"OCP of {self.model.name!r}"
-        if is_concrete(self.dt):
-            dt = np.asarray(self.dt)
-            if dt.shape != () or not np.isfinite(dt) or dt <= 0:
-                raise ValueError(f"{who}: dt must be a positive finite scalar, got {dt.tolist()}")
-        n_u = len(names) if names is not None else None
-        for field in ("u_min", "u_max"):
-            value = getattr(self, field)
-            if not is_concrete(value):
-                continue
-            if n_u is None:  # no declared input space: the bounds give its size
-                if np.ndim(value) != 1:
-                    raise ValueError(
-                        f"{who}: {field} must be a vector, one value per input, "
-                        f"got shape {np.shape(value)} (no part declares input_names)"
-                    )
-                n_u = int(np.shape(value)[0])
-            elif np.ndim(value) == 0:  # a scalar bound for every input
-                object.__setattr__(self, field, np.full((n_u,), value, np.float32))
-            got = tuple(np.shape(getattr(self, field)))
-            if got != (n_u,):
-                raise ValueError(
-                    f"OCP.{field} must have shape {(n_u,)}, one value per input "
-                    f"{self.input_names if names is not None else ''} of "
-                    f"{self.model.name!r}, got {got}"
-                )
-        lo, hi = self.u_min, self.u_max
-        if is_concrete(lo) and is_concrete(hi) and np.shape(lo) == np.shape(hi):
-            bad = np.flatnonzero(np.asarray(lo) > np.asarray(hi))
-            if bad.size:
-                i = int(bad[0])
-                label = names[i] if names is not None else f"u[{i}]"
-                raise ValueError(
-                    f"{who}: u_min > u_max for input {label!r} "
-                    f"({float(np.asarray(lo)[i])} > {float(np.asarray(hi)[i])})"
-                )
+        check_numbers(self, names)
+        check_input_use(self)
 
     # ----- structure -------------------------------------------------------------------
     @property
@@ -249,43 +136,7 @@ class OCP:
           TypeError: ``x0`` is not a mapping, or a value is not a number.
           ValueError: a value has a shape the state does not have, or is non-finite.
         """
-        if not isinstance(x0, Mapping):
-            raise TypeError(f"{owner}: x0 must be a mapping {{state name: value}}, got {x0!r}")
-        shapes = _state_shapes(self)
-        out = {}
-        for name, value in x0.items():
-            try:
-                a = as_float(value)
-            except (TypeError, ValueError) as e:
-                raise TypeError(
-                    f"{owner}: x0[{name!r}] must be a number, got {value!r} "
-                    f"({type(value).__name__})"
-                ) from e
-            if not isinstance(a, (np.ndarray, jax.Array)):
-                raise TypeError(
-                    f"{owner}: x0[{name!r}] must be a number, got {value!r} "
-                    f"({type(value).__name__})"
-                )
-            if is_concrete(a):
-                shape = shapes.get(name)
-                if shape is not None:
-                    try:
-                        ok = np.broadcast_shapes(np.shape(a), shape) == shape
-                    except ValueError:
-                        ok = False
-                    if not ok:
-                        owner_p = _owner_of(self.model, name)
-                        raise ValueError(
-                            f"{owner}: x0[{name!r}] has shape {tuple(np.shape(a))}, but state "
-                            f"{name!r} of {owner_p!r} has shape {shape}"
-                        )
-                if finite and not np.isfinite(a).all():
-                    raise ValueError(
-                        f"{owner}: x0[{name!r}] is not finite ({np.asarray(a).tolist()}); "
-                        "refusing to plan from a NaN or inf measurement"
-                    )
-            out[name] = a
-        return out
+        return checked_x0(self, x0, owner, finite)
 
     def state_spec(self) -> dict[str, tuple[int, ...]]:
         return self.model.state_spec()
@@ -332,56 +183,7 @@ class OCP:
         Returns ``per_stage``'s outputs stacked on a leading axis of length ``N + 1``.
         This is the one rollout every other method (and every solver) uses.
         """
-        return self._scan(x0, us, u_prev, lambda ocp, extra: per_stage)
-
-    def _scan(
-        self,
-        x0: Mapping[str, Any],
-        us: Array,
-        u_prev: Array | None,
-        per_stage_of: Callable[[OCP, Any], Callable[[Stage], Any]],
-        extra: Any = None,
-    ) -> Any:
-        """:meth:`scan` with ``per_stage`` built inside the loop from this OCP's numbers
-        (and ``extra``'s, e.g. a :class:`Penalty`), passed in as one vector
-        (:func:`mpcbuilder._pytree.one_vector`)."""
-        x0 = self.initial_state(x0)
-        us = jnp.asarray(us, DTYPE)
-        check_shape("rollout", "us", us, (self.horizon, self.n_u))
-        u_prev = jnp.zeros_like(us[0]) if u_prev is None else jnp.asarray(u_prev, DTYPE)
-
-        # The carry and each stage's outputs travel as one flat vector: XLA:CPU then moves
-        # one buffer per step instead of one per state and output (a copy and an update
-        # kernel each, which dominate a single unbatched rollout).
-        flat_x0, unravel_x = ravel_pytree(x0)
-        numbers, unravel = one_vector((self, extra))
-
-        def body(carry, inputs):
-            flat_x, up = carry
-            u, t = inputs
-            ocp, ex = unravel(numbers)  # see _pytree.one_vector
-            x_next, out = ocp._stage(unravel_x(flat_x), up, u, t, per_stage_of(ocp, ex))
-            return (ravel_pytree(x_next)[0], u), ravel_pytree(out)[0]
-
-        (flat_n, u_last), flat_outs = jax.lax.scan(body, (flat_x0, u_prev), (us, self._times()))
-        terminal = self._terminal(unravel_x(flat_n), u_last, per_stage_of(self, extra))
-        _, unravel_out = ravel_pytree(terminal)  # a stage's outputs: the terminal's structure
-        outs = jax.vmap(unravel_out)(flat_outs)
-        return jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), outs, terminal)
-
-    def _times(self) -> Array:
-        return jnp.arange(self.horizon, dtype=DTYPE) * self.dt
-
-    def _stage(self, x, up, u, t, per_stage):
-        """One Euler step of one sample: ``(x_{k+1}, per_stage(stage_k))``."""
-        dx = self.model.dynamics(x, u)
-        out = per_stage(Stage(x, u, up, dx, t, self.dt))
-        x_next = {n: x[n] + dx[n] * self.dt if n in dx else x[n] for n in x}
-        return x_next, out
-
-    def _terminal(self, x, u_last, per_stage):
-        dx = self.model.dynamics(x, u_last)
-        return per_stage(Stage(x, u_last, u_last, dx, self.horizon * self.dt, self.dt, True))
+        return _rollout.scan_stages(self, x0, us, u_prev, lambda ocp, extra: per_stage)
 
     def rollout(self, x0: Mapping[str, Any], us: Array, u_prev: Array | None = None) -> Trajectory:
         """Rollout from ``x(t)`` (eq. 5) with states, stage costs and constraint residuals."""
@@ -390,12 +192,12 @@ class OCP:
             m = ocp.model
             return lambda s: (s.x, m.cost(s), m.inequality(s), m.equality(s))
 
-        states, cost, g, h = self._scan(x0, us, u_prev, per_stage_of)
+        states, cost, g, h = _rollout.scan_stages(self, x0, us, u_prev, per_stage_of)
         return Trajectory(states, cost, g, h)
 
     def total_cost(self, x0: Mapping[str, Any], us: Array, u_prev: Array | None = None) -> Array:
         """``J_{0:N}`` of an input sequence."""
-        return jnp.sum(self._scan(x0, us, u_prev, lambda ocp, _: ocp.model.cost))
+        return jnp.sum(_rollout.scan_stages(self, x0, us, u_prev, lambda ocp, _: ocp.model.cost))
 
     def mppi_stage_cost(self, s: Stage, penalty: Penalty | None = None) -> Array:
         """``C_k = J_k + penalty(g_k, h_k)`` (paper eq. 14)."""
@@ -411,8 +213,8 @@ class OCP:
     ) -> Array:
         """``Σ_k C_k`` of one input sequence ``(N, n_u)``."""
         penalty = Penalty() if penalty is None else penalty
-        costs = self._scan(
-            x0, us, u_prev, lambda ocp, pen: lambda s: ocp.mppi_stage_cost(s, pen), penalty
+        costs = _rollout.scan_stages(
+            self, x0, us, u_prev, lambda ocp, pen: lambda s: ocp.mppi_stage_cost(s, pen), penalty
         )
         return jnp.sum(costs)
 
@@ -433,63 +235,7 @@ class OCP:
         on XLA:CPU than mapping a per-sample scan over ``(K, N, n_u)`` samples).
         """
         penalty = Penalty() if penalty is None else penalty
-        rows = self._input_rows(samples)
-        k = rows[0].shape[-1]
-        x0 = self.initial_state(x0)
-        u_prev = jnp.zeros((self.n_u,), DTYPE) if u_prev is None else jnp.asarray(u_prev, DTYPE)
-        # States the inputs never reach (surrounding vehicles at constant velocity) are the
-        # same for every sample: keep them unbatched, one (n_slots,) row instead of K.
-        moved = self.input_driven_states(x0, u_prev)
-        axes = {n: -1 if n in moved else None for n in x0}
-        x0 = {
-            n: jnp.broadcast_to(v[..., None], (*v.shape, k)) if n in moved else v
-            for n, v in x0.items()
-        }
-        numbers, unravel = one_vector((self, penalty))
-
-        def body(carry, inputs):
-            x, up, total = carry
-            u, t = inputs
-            ocp, pen = unravel(numbers)
-            step = jax.vmap(
-                lambda x, up, u, t: ocp._stage(
-                    x, jnp.stack(up), jnp.stack(u), t, lambda s: ocp.mppi_stage_cost(s, pen)
-                ),
-                in_axes=(axes, -1, -1, None),
-                out_axes=(axes, -1),
-            )
-            x_next, c = step(x, up, u, t)
-            return (x_next, u, total + c), None
-
-        stage_cost = lambda s: self.mppi_stage_cost(s, penalty)  # noqa: E731
-
-        u_prev = tuple(jnp.broadcast_to(u_prev[i], (k,)) for i in range(self.n_u))
-        carry = (x0, u_prev, jnp.zeros((k,), DTYPE))
-        (x_n, u_last, total), _ = jax.lax.scan(body, carry, (rows, self._times()))
-        u_last = jnp.stack(u_last)
-        terminal = jax.vmap(
-            lambda x, u: self._terminal(x, u, stage_cost), in_axes=(axes, -1), out_axes=-1
-        )(x_n, u_last)
-        return total + terminal
-
-    def _input_rows(self, samples: Array | tuple[Array, ...]) -> tuple[Array, ...]:
-        """``samples`` as one ``(N, K)`` array per input.
-
-        Each input travels as its own row stack into the scan, stacked into ``u`` only
-        inside the vmapped stage: a ``(2, K)`` slice of the samples read twice (``u[0]``,
-        ``u[1]``) makes XLA outline the read, and LLVM then leaves the whole stage kernel
-        unvectorised.
-        """
-        if isinstance(samples, (tuple, list)):
-            rows = tuple(jnp.asarray(r, DTYPE) for r in samples)
-            if len(rows) != self.n_u:
-                raise ValueError(f"mppi_costs: {len(rows)} input rows for n_u = {self.n_u}")
-            for i, r in enumerate(rows):
-                check_shape("mppi_costs", f"samples[{i}]", r, (self.horizon, rows[0].shape[-1]))
-            return rows
-        samples = jnp.asarray(samples, DTYPE)
-        check_shape("mppi_costs", "samples", samples, (self.horizon, self.n_u, samples.shape[-1]))
-        return tuple(samples[:, i, :] for i in range(self.n_u))
+        return _sample_costs.mppi_costs(self, x0, samples, u_prev, penalty)
 
     def input_driven_states(self, x0: Mapping[str, Array], u: Array) -> frozenset[str]:
         """Names of the states whose trajectory depends on the inputs (structure only).
@@ -498,96 +244,10 @@ class OCP:
         (a state driven by an input-driven state is input-driven too). Conservative: an
         equation with any dependent input makes all its outputs dependent.
         """
-        names = list(x0)
-
-        def derivatives(u, *xs):
-            dx = self.model.dynamics(dict(zip(names, xs, strict=True)), u)
-            return tuple(dx.get(n, jnp.zeros_like(x)) for n, x in zip(names, xs, strict=True))
-
-        jaxpr = jax.make_jaxpr(derivatives)(u, *(x0[n] for n in names)).jaxpr
-        moved: set[str] = set()
-        while True:
-            tainted = {id(jaxpr.invars[0])}
-            tainted |= {id(v) for n, v in zip(names, jaxpr.invars[1:], strict=True) if n in moved}
-            for eqn in jaxpr.eqns:
-                if any(id(v) in tainted for v in eqn.invars):  # literals are never tainted
-                    tainted |= {id(v) for v in eqn.outvars}
-            now = {n for n, v in zip(names, jaxpr.outvars, strict=True) if id(v) in tainted}
-            if now <= moved:
-                return frozenset(moved)
-            moved |= now
+        return _sample_costs.input_driven_states(self, x0, u)
 
     def replace(self, **changes: Any) -> OCP:
         """A copy with some fields changed (numbers or structure)."""
         import dataclasses
 
         return dataclasses.replace(self, **changes)
-
-
-def _state_shapes(ocp: OCP) -> dict[str, tuple[int, ...]]:
-    """Declared shape per state name, also under the base name of prefixed (iOCP) states."""
-    shapes: dict[str, tuple[int, ...]] = {}
-    for name, shape in ocp.state_spec().items():
-        shapes[name] = tuple(shape)
-        shapes.setdefault(name.rsplit("/", 1)[-1], tuple(shape))
-    return shapes
-
-
-def _owner_of(model: Primitive, state: str) -> str:
-    for p in model.parts():
-        spec = p.state_spec()
-        if state in spec or any(n.rsplit("/", 1)[-1] == state for n in spec):
-            return p.name
-    return model.name
-
-
-#: Structures whose use of ``u`` was checked (model treedef, n_u) -> None; bounded.
-_INPUT_USE_CHECKED: dict[Any, None] = {}
-
-
-def _check_input_use(ocp: OCP) -> None:
-    """Refuse a part that reads ``u`` or ``u_prev`` without declaring ``input_names``.
-
-    Traced once per model structure (a jaxpr dependency check of each undeclared part's
-    functions), then a dictionary lookup: the MPC Builder composes OCPs every step.
-    """
-    undeclared = [p for p in ocp.model.parts() if p.input_names is None]
-    if not undeclared:
-        return
-    key = (jax.tree.structure(ocp.model), ocp.n_u)
-    if key in _INPUT_USE_CHECKED:
-        return
-    spec = {**ocp.model.required_states(), **ocp.model.state_spec()}
-    x = {n: jnp.full(tuple(shape), 0.5, DTYPE) for n, shape in spec.items()}
-    t = jnp.zeros((), DTYPE)
-    dt = jnp.asarray(0.05, DTYPE)
-    for p in undeclared:
-
-        def outputs(u, up, p=p):
-            s = Stage(x, u, up, dict(x), t, dt)
-            return p.dynamics(x, u), p.cost(s), p.inequality(s), p.equality(s)
-
-        u = jnp.zeros((ocp.n_u,), DTYPE)
-        try:
-            jaxpr = jax.make_jaxpr(outputs)(u, u).jaxpr
-        except Exception as e:
-            raise CompositionError(
-                f"{p.name!r} cannot be evaluated with the OCP's {ocp.n_u} inputs: {e}"
-            ) from e
-        inputs = {id(v) for v in jaxpr.invars}
-        used = any(id(v) in inputs for eqn in jaxpr.eqns for v in eqn.invars)
-        used = used or any(id(v) in inputs for v in jaxpr.outvars)
-        if used:
-            raise CompositionError(
-                f"{p.name!r} reads the input u but declares no input_names: set the class "
-                f"attribute input_names (e.g. input_names = {ocp.input_names!r}) so that "
-                "composition can check it against the model's input space"
-            )
-    if len(_INPUT_USE_CHECKED) >= 1024:
-        _INPUT_USE_CHECKED.clear()
-    _INPUT_USE_CHECKED[key] = None
-
-
-def shift(us: Array) -> Array:
-    """Warm start: drop the first input and repeat the last, ``û(k+1 | t-1)``."""
-    return jnp.concatenate([us[1:], us[-1:]], axis=0)

@@ -29,7 +29,7 @@ from mpcbuilder._pytree import as_float, one_vector
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.iocp import PREV, iocp
 from mpcbuilder.jit_cache import StructureCache
-from mpcbuilder.ocp import OCP, Trajectory
+from mpcbuilder.ocp import OCP
 from mpcbuilder.primitive import Array, State
 from mpcbuilder.report import Violation
 
@@ -60,17 +60,6 @@ def prev_view(states: State) -> dict[str, Array]:
     """An iOCP's states as ``O_prev`` names them (its ``A/`` copy, prefix removed)."""
     n = len(PREV)
     return {k[n:]: v for k, v in states.items() if k.startswith(PREV)}
-
-
-def ego_xy(states: State) -> Array:
-    """Predicted ego ``(x, y)`` per stage, ``(N + 1, 2)``: the MPC Builder's readout."""
-    return jnp.stack([states["x"], states["y"]], axis=-1)
-
-
-def ego_path(traj: Trajectory) -> Array:
-    """:func:`ego_xy` of a trajectory; for an iOCP, of its copy of ``O_prev``."""
-    s = traj.states
-    return ego_xy(s if "x" in s else prev_view(s))
 
 
 class SwitchedStep(NamedTuple):
@@ -106,7 +95,7 @@ def switched_step(
     n_max: Array,
     x0: Mapping[str, Any],
     *,
-    readout: Readout | None = ego_xy,
+    readout: Readout | None = None,
 ) -> SwitchedStep:
     """Feasibility check of ``target``, Algorithm 2, and the chosen solve (pure).
 
@@ -155,7 +144,7 @@ def direct_step(
     solver_state: Any,
     x0: Mapping[str, Any],
     *,
-    readout: Readout | None = ego_xy,
+    readout: Readout | None = None,
 ) -> SwitchedStep:
     """Solve ``target`` with no check and no iOCP (the LVLM2MPC baseline), same outputs.
 

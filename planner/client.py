@@ -28,14 +28,14 @@ import importlib.util
 import logging
 import os
 import random
-import re
 import ssl
 import threading
 import time
 import weakref
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any
 
+from planner.adaptation import TOKEN_PARAMS, TokenLimitParam, adapt_request
 from planner.chat import (  # noqa: F401 (re-exported: the client's errors and results)
     ATTEMPT_TEXT_CHARS,
     Attempt,
@@ -46,8 +46,8 @@ from planner.chat import (  # noqa: F401 (re-exported: the client's errors and r
     ReplayMissError,
     clip_text,
 )
+from planner.completion import Call, read_completion
 from planner.http_rules import (
-    FORMAT_WORDS,
     UNSUPPORTED,
     error_fields,
     retry_after,
@@ -58,14 +58,11 @@ from planner.transport import Transport
 
 log = logging.getLogger(__name__)
 
-TokenLimitParam = Literal["max_tokens", "max_completion_tokens"]
-
 # Longer than httpx's 5 s default: decisions come seconds apart, and a server that closed
 # the connection meanwhile is detected before reuse (httpcore checks the socket).
 _KEEPALIVE_S = 30.0
 # complete() waits this long past the deadline for the loop thread before giving up on it.
 _GRACE_S = 5.0
-_TOKEN_PARAMS: tuple[TokenLimitParam, TokenLimitParam] = ("max_tokens", "max_completion_tokens")
 
 
 class _Secret:
@@ -81,28 +78,6 @@ class _Secret:
 
     def __repr__(self) -> str:
         return "<secret>" if self._value else "<none>"
-
-
-class _Call:
-    """The state of one :meth:`ChatClient.complete` call, shared with the loop thread."""
-
-    def __init__(self, deadline: float) -> None:
-        self.start = time.monotonic()
-        self.deadline = deadline
-        self.retries = 0
-        self.attempts: list[Attempt] = []
-        self.in_flight: float | None = None  # start of the attempt awaiting its response
-
-    def remaining(self) -> float:
-        return self.deadline - (time.monotonic() - self.start)
-
-    def cut(self, kind: str = "timeout", note: str = "cut by the deadline") -> tuple[Attempt, ...]:
-        """The attempts so far, the one that was cut while awaiting its response included."""
-        if self.in_flight is not None:
-            elapsed = time.monotonic() - self.in_flight
-            self.attempts.append(Attempt(None, kind, elapsed, "", note))
-            self.in_flight = None
-        return tuple(self.attempts)
 
 
 class ChatClient:
@@ -168,8 +143,8 @@ class ChatClient:
     ) -> None:
         if importlib.util.find_spec("httpx") is None:  # pragma: no cover - install-dependent
             raise ImportError("the LVLM client needs httpx: pip install 'mpcbuilder[llm]'")
-        if token_limit_param not in _TOKEN_PARAMS:
-            raise ValueError(f"token_limit_param must be one of {_TOKEN_PARAMS}")
+        if token_limit_param not in TOKEN_PARAMS:
+            raise ValueError(f"token_limit_param must be one of {TOKEN_PARAMS}")
         self.url = base_url.rstrip("/") + "/chat/completions"
         self.model = model
         self.api_key_env = api_key_env
@@ -280,7 +255,7 @@ class ChatClient:
         Raises:
           ChatError: on timeout, a non-retryable status, or when retries run out.
         """
-        call = _Call(self.deadline_s if deadline_s is None else float(deadline_s))
+        call = Call(self.deadline_s if deadline_s is None else float(deadline_s))
         with self._lock:  # so that close() cannot stop the loop between open and submit
             transport = self._open()
             if threading.current_thread() is transport.thread:
@@ -313,7 +288,7 @@ class ChatClient:
         self,
         messages: Messages,
         response_format: Mapping[str, Any] | None,
-        call: _Call,
+        call: Call,
         http: Any,
     ) -> ChatResult:
         try:
@@ -332,64 +307,11 @@ class ChatClient:
             self._warned.add(what)
             log.warning(message, *args)
 
-    def _adapt(self, status: int, text: str, send_format: bool, adapted: set[str]) -> str | None:
-        """Adapt the request to a 400/422 that rejects one of its fields; what was done,
-        or None. Each adaptation happens at most once per call, so that contradicting
-        advice cannot loop."""
-        if status not in (400, 422):
-            return None
-        message, param, code = error_fields(text)
-        sent = self.token_limit_param
-        other = _TOKEN_PARAMS[1 - _TOKEN_PARAMS.index(sent)]
-
-        def rejects(field: str) -> bool:
-            # OpenAI names the field; others only write it ("... Use 'max_tokens' instead"
-            # names the one wanted, not the one rejected).
-            if param:
-                return param == field
-            return field in message and not re.search(rf"use\W+{field}", message, re.I)
-
-        if (
-            "tokens" not in adapted
-            and rejects(sent)
-            and (other in message or UNSUPPORTED.search(message))
-        ):
-            adapted.add("tokens")
-            self.token_limit_param = other
-            self._warn_once(
-                "tokens", "%s rejects %s; sending %s from now on", self.url, sent, other
-            )
-            return f"resent with {other}"
-        if (
-            "temperature" not in adapted
-            and self.temperature is not None
-            and rejects("temperature")
-            and (code == "unsupported_value" or UNSUPPORTED.search(message))
-        ):
-            adapted.add("temperature")
-            self.temperature = None
-            self._warn_once(
-                "temperature", "%s takes only its default temperature; sending none", self.url
-            )
-            return "resent without temperature"
-        if (
-            send_format
-            and "response_format" not in adapted
-            and not (UNSUPPORTED.search(message) and not FORMAT_WORDS.search(message))
-        ):
-            # Servers without structured output reject the field: resend at once without
-            # it (not a retry), and keep it off if that works. Not when the body says that
-            # something else is unsupported (an image to a text model).
-            adapted.add("response_format")
-            log.info("HTTP %d with response_format; resending without it", status)
-            return "resent without response_format"
-        return None
-
     async def _exchange(
         self,
         messages: Messages,
         response_format: Mapping[str, Any] | None,
-        call: _Call,
+        call: Call,
         http: Any,
     ) -> ChatResult:
         import httpx
@@ -423,7 +345,9 @@ class ChatClient:
             elapsed = time.monotonic() - began
             if status is not None:
                 if status < 400:
-                    result = self._result(response, seen, call, elapsed, send_format)
+                    result = read_completion(
+                        response, seen, call, elapsed, send_format, self.redact
+                    )
                     if response_format is not None and "response_format" in adapted:
                         self.response_format_supported = False
                         log.warning(
@@ -431,7 +355,7 @@ class ChatClient:
                             self.url,
                         )
                     return result
-                note = self._adapt(status, seen, send_format, adapted)
+                note = adapt_request(self, status, seen, send_format, adapted)
                 if note is not None:
                     call.attempts.append(
                         Attempt(status, "rejected", elapsed, clip_text(seen), note)
@@ -483,42 +407,3 @@ class ChatClient:
             log.info("chat request failed (%s); retry %d in %.2f s", problem, retries + 1, delay)
             await asyncio.sleep(delay)
             call.retries += 1
-
-    def _result(
-        self, response: Any, text: str, call: _Call, elapsed: float, used_format: bool
-    ) -> ChatResult:
-        try:
-            data = response.json()
-            choice = data["choices"][0]
-            message = choice.get("message") or {}
-        except (ValueError, KeyError, IndexError, TypeError, AttributeError):
-            call.attempts.append(
-                Attempt(response.status_code, "malformed", elapsed, clip_text(text))
-            )
-            raise ChatError(
-                "malformed",
-                f"response body is not a chat completion: {snippet(text)!r}",
-                retries=call.retries,
-                status=response.status_code,
-                attempts=call.attempts,
-            ) from None
-        call.attempts.append(Attempt(response.status_code, None, elapsed, clip_text(text)))
-        content = message.get("content")
-        if isinstance(content, list):  # some servers send content parts
-            content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
-        if not isinstance(content, str):
-            content = ""
-        usage = data.get("usage") if isinstance(data.get("usage"), dict) else {}
-        details = usage.get("prompt_tokens_details")
-        cached = details.get("cached_tokens") if isinstance(details, dict) else None
-        return ChatResult(
-            content=self.redact(content),
-            prompt_tokens=int(usage.get("prompt_tokens") or 0),
-            completion_tokens=int(usage.get("completion_tokens") or 0),
-            cached_tokens=int(cached) if isinstance(cached, int | float) else 0,
-            retries=call.retries,
-            latency_s=time.monotonic() - call.start,
-            finish_reason=choice.get("finish_reason"),
-            response_format_used=used_format,
-            attempts=tuple(call.attempts),
-        )

@@ -159,7 +159,7 @@ class LVLMPlanner:
           observation: the current scene (its image is sent in vision mode).
           feedback: MPC Builder's feedback about the last command, or None.
           menu: MPC Builder's feasibility menu for this decision (opt-in, beyond the
-            paper: :meth:`mpcbuilder.MPCBuilder.feasibility_menu`), shown in the prompt.
+            paper: :meth:`mpcbuilder.driving.MPCBuilder.feasibility_menu`), shown in the prompt.
 
         Returns:
           The decision; ``info`` holds ``latency_s``, ``llm_latency_s``, ``retries``,

@@ -261,7 +261,7 @@ class PromptBuilder:
         return self.templates.render("feedback", feedback=feedback.describe())
 
     def menu_text(self, menu: Sequence[Any] | None) -> str:
-        """The feasibility menu (:meth:`mpcbuilder.MPCBuilder.feasibility_menu`), one
+        """The feasibility menu (:meth:`mpcbuilder.driving.MPCBuilder.feasibility_menu`), one
         line per command of this planner's command set; "" without one."""
         if not menu:
             return ""

@@ -21,9 +21,12 @@ Nothing here is autouse, so the other test directories are unaffected:
 
 from __future__ import annotations
 
+import atexit
 import importlib.util
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import jax
@@ -35,6 +38,13 @@ from mpcbuilder import Primitive, Stage
 from mpcbuilder._pytree import DTYPE, convert_fields, pytree_dataclass, static
 from mpcbuilder.primitive import INPUTS, Array
 from planner.local_models import ModelNotFoundError, find_model
+
+# The demo and the experiment use a persistent compile cache by default; tests keep theirs
+# in a folder of their own instead of the user's cache folder.
+if "MPCBUILDER_COMPILE_CACHE" not in os.environ:
+    _CACHE = tempfile.mkdtemp(prefix="mpcbuilder-test-cache-")
+    os.environ["MPCBUILDER_COMPILE_CACHE"] = _CACHE
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 
 @pytree_dataclass
@@ -202,3 +212,7 @@ def _load_example(name: str):
 def load_example():
     """``load_example(name)``: ``examples/<name>.py`` imported as a module."""
     return _load_example
+
+
+# Under CI a skip is a failure (tests/ci_policy.py).
+from ci_policy import pytest_runtest_makereport  # noqa: E402, F401

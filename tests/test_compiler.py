@@ -19,7 +19,7 @@ def _compiled_text(fn, *args) -> str:
     return fn.lower(*args).compile().as_text()
 
 
-@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the options are XLA:CPU's")
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="machine: the options are XLA:CPU's")
 def test_library_steps_compile_without_ynn_fusions_and_plain_jit_is_untouched():
     x = jnp.ones((4096,), jnp.float32)
     cache = StructureCache(_row_sums)

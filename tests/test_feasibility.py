@@ -154,3 +154,32 @@ def test_no_constraints_is_feasible():
     f = check(OCP(KinematicBicycle()), X0, ZEROS)
     assert bool(f.feasible) and int(f.step) == -1
     assert f.per_step.shape == (N + 1,)
+
+
+def test_a_bare_primitive_model_names_itself_as_the_violating_primitive():
+    """An OCP of one primitive (no ⊕) labels its constraints without a prefix; the
+    violation still names the primitive, not the constraint."""
+    from mpcbuilder import Primitive, pytree_dataclass, static
+
+    @pytree_dataclass
+    class Slider(Primitive):  # p' = u, g = p - 1 <= 0
+        input_names = ("u",)
+        name: str = static("slider")
+
+        def state_spec(self):
+            return {"p": ()}
+
+        def dynamics(self, x, u):
+            return {"p": u[0]}
+
+        def inequality_names(self):
+            return ("p_max",)
+
+        def inequality(self, s):
+            return jnp.reshape(s.x["p"] - 1.0, (1,))
+
+    ocp = OCP(Slider(), u_min=(-1.0,), u_max=(1.0,), dt=0.1, horizon=5)
+    f = check_feasibility(ocp, {"p": 2.0}, jnp.zeros((5, 1)))  # p = 2 > 1 from step 0
+    v = f.violation(ocp)
+    assert (v.constraint, v.primitive, v.step) == ("p_max", "slider", 0)
+    np.testing.assert_allclose(v.amount, 1.0, atol=1e-6)

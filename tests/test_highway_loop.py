@@ -72,9 +72,17 @@ def test_idle_in_congestion_without_collision(builder):
     assert m["steps"] == 150 and not m["collision"] and not m["offroad"]
     assert m["min_front_gap_m"] > 0.0
     # Seed 3 starts 7.6 m behind a leader that brakes hard: the IDLE target is infeasible
-    # at first, so the iOCP assists, and depending on the noise the controller may evade
-    # into the free lane 0. Any such move must be safe.
-    assert all(e["safe"] for e in m["lane_change_events"])
+    # at first, so the iOCP assists, and the controller (seeded: key 3) evades across the
+    # line into lane 0 (y < 2 m for 38 steps, down to y = 0.84 m), then returns to lane 1.
+    # It never settles in lane 0, so the metric records no lane change; the bumper gaps in
+    # lane 0 while it is across stay positive (no overlap; 2.9 m at the closest).
+    arr = log.arrays()
+    y, lane0 = arr["ego"][:, 1], arr["gaps"][:, 0, :]
+    across = y < 2.0
+    assert across.sum() >= 20, f"the evasion changed: min y {y.min():.2f}"
+    assert m["lane_change_events"] == []
+    assert lane0[across].min() > 0.0
+    assert abs(y[-1] - 4.0) < 2.0  # back in lane 1
     # Cadence: a plan at t = 0, then after the iOCP steps plus 30 control steps (the first
     # plan's iOCP phase can last tens of steps here, hence 150 steps for three plans).
     status = log.arrays()["status"]
@@ -120,28 +128,53 @@ def test_lane_change_into_open_gap_completes(builder):
     assert builder.stats.completed == 1
 
 
-def test_lane_change_into_closed_gap_is_assisted_or_rejected_never_unsafe(builder):
-    # A car alongside in the target lane at the ego's speed: the gap is closed now.
-    adapter = _lane_change_scene(seed=1, gap_car_dx=1.0)
-    ys, gaps = [], []
+def _drive_recorded(adapter, builder, command, steps):
+    """Like :func:`_drive`, recording the status, y and lane 0's smaller bumper gap."""
+    from mpcbuilder.driving.envs.gaps import lane_gaps
+
     obs = adapter.observe()
     builder.reset(obs)
-    statuses = []
-    for _ in range(70):
-        u, rep = builder.step(obs, Command.LANE_LEFT)
+    statuses, ys, gaps = [], [], []
+    for _ in range(steps):
+        u, rep = builder.step(obs, command)
         statuses.append(rep.status)
         obs, info = adapter.step(float(u[0]), float(u[1]))
         assert not info.crashed
         ys.append(obs.ego[1])
-        from mpcbuilder.driving.envs.gaps import lane_gaps
-
         gaps.append(lane_gaps(obs, 0).min_gap)
+    return statuses, np.array(ys), np.array(gaps)
+
+
+def test_lane_change_beside_a_car_at_the_same_speed_is_rejected(builder):
+    # A car alongside in the target lane at the ego's speed: the gap is closed now, and
+    # 50 iOCP steps (2.5 s) of braking open it to only ~2 m: rejected, the ego never
+    # leaves lane 1 (y within 0.5 m of its centre throughout).
+    adapter = _lane_change_scene(seed=1, gap_car_dx=1.0)
+    statuses, ys, _ = _drive_recorded(adapter, builder, Command.LANE_LEFT, 70)
+    assert statuses[:50] == [SwitchStatus.ASSISTED] * 50
+    assert statuses[50] is SwitchStatus.REJECTED
+    assert builder.stats.rejected == 1 and builder.stats.assisted == 0
+    assert np.abs(ys - 4.0).max() < 0.5
+
+
+def test_lane_change_beside_a_slower_car_is_assisted_then_safe(builder):
+    # The car alongside is 8 m/s slower: while the iOCP holds the ego in its lane the car
+    # drops behind, the switch becomes feasible within n_max (after about 27 steps), and
+    # the ego changes lanes ahead of it with a bumper gap of at least 5 m (measured 8.7 m)
+    # at every step its centre is in lane 0.
+    adapter = _lane_change_scene(seed=1, gap_car_dx=None)
+    _place(adapter, 1.0, lane=0, speed=float(adapter.observe().ego[3]) - 8.0)
+    statuses, ys, gaps = _drive_recorded(adapter, builder, Command.LANE_LEFT, 80)
     assert statuses[0] is SwitchStatus.ASSISTED
-    assert SwitchStatus.REJECTED in statuses or builder.stats.assisted == 1
-    # Never in the target lane while its gap is closed.
-    for y, g in zip(ys, gaps, strict=True):
-        if y < 2.0:  # the ego's centre is in lane 0
-            assert g >= 0.0
+    first_feasible = statuses.index(SwitchStatus.FEASIBLE)
+    assert 0 < first_feasible < 50
+    assert builder.stats.assisted == 1 and builder.stats.rejected == 0
+    assert builder.stats.completed == 1
+    assert np.all(ys[:first_feasible] > 2.0)  # in lane 1 while the gap was closed
+    across = ys < 2.0
+    assert across.sum() >= 20, "the ego never crossed into lane 0"
+    assert gaps[across].min() >= 5.0
+    assert abs(ys[-1]) < 0.5  # settled in lane 0
 
 
 def test_demo_runs_end_to_end(tmp_path):

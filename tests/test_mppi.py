@@ -185,7 +185,15 @@ def test_all_infeasible_start_gives_finite_inputs_and_weights(case, pv_solver):
         assert float(result.min_cost) >= 100.0
         chex.assert_tree_all_finite(result)
         chex.assert_tree_all_finite(state.nominal)
-        assert 1.0 <= float(result.ess) <= K  # the weights are finite and normalised
+        # The costs still order the samples (none is clamped to one value: uniform weights
+        # would give ESS = K = 256), so the weights exp(-(S - min S) / λ) pick a few: the
+        # mean sample cost is hundreds above the minimum (>> λ = 10), measured ESS <= 1.4.
+        assert float(result.mean_cost) - float(result.min_cost) > 40.0 * 10.0
+        if case == "inside_and_off_the_road_cold":
+            # λ = 1e-6: every sample but the best has weight exp(-ΔS / 1e-6) = 0.
+            assert float(result.ess) == pytest.approx(1.0, abs=1e-6)
+        else:
+            assert 1.0 <= float(result.ess) < 16.0
         chex.assert_shape(result.u, (2,))
     assert pv_solver.compilations == 1
 
@@ -277,11 +285,33 @@ def test_nominal_is_clipped_to_the_input_bounds(pv_solver):
     assert pv_solver.compilations == 1
 
 
+@pytree_dataclass
+class Broadcasting(Primitive):
+    """A user primitive with a rank-promotion bug: ``(2,) + (1, 2)`` broadcasts to (1, 2)."""
+
+    name: str = static("broadcasting")
+    input_names = INPUTS
+
+    def cost(self, s):
+        return jnp.sum(s.u + jnp.ones((1, 2)))
+
+
 def test_mppi_step_under_strict_rank_promotion():
     ocp = OCP(KBM + ConstantSpeed())
     mppi = solver(num_samples=4)
     with jax.numpy_rank_promotion("raise"):
-        mppi.step(ocp, mppi.init(ocp), ego())
+        result, state = mppi.step(ocp, mppi.init(ocp), ego())
+        # The check is live for the step: the same solver raises on a primitive that
+        # promotes a rank, so a broadcasting bug in the library would fail the step above.
+        buggy = OCP(KBM + ConstantSpeed() + Broadcasting())
+        with pytest.raises(ValueError, match="rank_promotion"):
+            mppi.step(buggy, mppi.init(buggy), ego())
+    chex.assert_shape((result.u, result.nominal, state.nominal), [(2,), (N, 2), (N, 2)])
+    chex.assert_tree_all_finite((result.u, result.nominal, result.ess, result.min_cost))
+    assert 1.0 <= float(result.ess) <= 4.0
+    # Without the strict mode the buggy primitive compiles (numpy broadcasting allows it).
+    result, _ = mppi.step(buggy, mppi.init(buggy), ego())
+    chex.assert_tree_all_finite(result.u)
 
 
 # ----------------------------------------------------------------------------------------

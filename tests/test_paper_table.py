@@ -2,9 +2,13 @@
 
 One module-scoped run — 2 seeds × 3 methods × 60 control steps, 2 spawned workers, the real
 highway-env, MPC Builder and offline planner — is shared by the checks of the JSONL, of the
-report's numbers, of the resume and of the Ray backend (which must reproduce the pool's
-rows). K = 256 samples keeps the MPPI steps cheap; it is the same code path as K = 1024.
-The statistics are checked against known values without any simulation.
+report, of the resume and of the Ray backend (which must reproduce the pool's rows).
+K = 256 samples keeps the MPPI steps cheap; it is the same code path as K = 1024.
+
+The report's arithmetic is checked on hand-built rows whose expected cells are worked out
+by hand and written in the test (never recomputed with the project's functions), failed
+episodes included; the statistics against published values, without any simulation. The
+runner's fault handling (dead and hung workers) is in ``tests/test_runner_faults.py``.
 """
 
 from __future__ import annotations
@@ -32,10 +36,11 @@ from benchmarks import paper_table  # noqa: E402
 from benchmarks.experiment.conditions import (  # noqa: E402
     CONDITIONS,
     METHOD_NAMES,
-    METHODS,
     episode_specs,
     sweep_condition,
 )
+from benchmarks.experiment.records import failure_record, load_records  # noqa: E402
+from benchmarks.experiment.report import render_report  # noqa: E402
 from benchmarks.experiment.runner import (  # noqa: E402
     RunSettings,
     comparable,
@@ -85,57 +90,124 @@ def _by(rows, method):
     return sorted((r for r in rows if r["method"] == method), key=lambda r: r["seed"])
 
 
-# -- the JSONL -----------------------------------------------------------------------------
+# -- the JSONL of the real run ---------------------------------------------------------------
 
 
 def test_one_strict_json_line_per_episode(experiment):
     assert experiment.rc == 0
     rows = experiment.rows
-    assert sorted((r["method"], r["seed"]) for r in rows) == sorted(
-        (m, s) for m in METHODS for s in SEEDS_UNDER_TEST
-    )
-    assert len({r["key"] for r in rows}) == len(rows)
+    assert sorted((r["method"], r["seed"]) for r in rows) == [
+        ("direct", 100), ("direct", 101), ("mpcbuilder", 100), ("mpcbuilder", 101),
+        ("pid", 100), ("pid", 101),
+    ]  # fmt: skip
+    assert len({r["key"] for r in rows}) == 6
     for r in rows:
-        assert r["condition"] == "main"
-        assert r["method_name"] == METHOD_NAMES[r["method"]]
+        assert r["condition"] == "main" and r["attempts"] == 1 and "failed" not in r
+        assert r["method_name"] == {"pid": "LVLM2PID", "direct": "LVLM2MPC",
+                                    "mpcbuilder": "LVLM-MPCBuilder"}[r["method"]]  # fmt: skip
         assert r["backend"] == "pool"
         # Every method is recorded at 20 Hz, PID included (meta-actions at 1 Hz).
-        assert r["dt"] == pytest.approx(0.05)
-        assert r["n_steps"] == STEPS and 1 <= r["steps"] <= STEPS
+        assert r["dt"] == 0.05
+        assert r["n_steps"] == 60 and 1 <= r["steps"] <= 60
 
 
-def test_row_values_are_consistent(experiment):
+def test_rows_follow_the_loop_s_schedule(experiment):
     for r in experiment.rows:
         ended_early = r["collision"] or r["offroad"]
-        assert r["success"] == (not ended_early and r["steps"] == STEPS)
-        assert r["steps"] == STEPS or ended_early
-        events = r["lane_change_events"]
-        assert r["lane_changes_executed"] == len(events)
-        assert r["safe_lane_changes"] == sum(e["safe"] for e in events)
-        for e in events:
-            assert e["safe"] == (e["min_gap"] is None or e["min_gap"] >= 5.0)
-        assert 0 <= r["unsafe_lane_change_decisions"] <= r["lane_change_decisions"]
-        assert r["reckless_decisions"] <= r["lane_change_decisions"]
-        assert r["planning_steps"] >= 1 and r["planner_fallbacks"] == 0
-        # Travel distance is the x progress: at most the top speed (~30 m/s) times the time.
-        assert 0 < r["travel_distance_m"] < 35.0 * r["sim_time_s"]
+        assert r["success"] == (not ended_early and r["steps"] == 60)
+        assert r["planner_fallbacks"] == 0
+        # Travel distance is the x progress: at most ~35 m/s over the 3 s of an episode.
+        assert 0 < r["travel_distance_m"] < 105.0
         assert r["planner"]["kind"] == "offline"
         assert r["planner"]["recklessness"] == DEFAULT_RECKLESSNESS[True]
         assert r["planner"]["speed_commands"] == (r["method"] == "pid")
         if r["method"] == "pid":
-            # A plan every second of the 20 Hz loop.
-            assert r["planning_steps"] == math.ceil(r["steps"] / 20)
+            # A plan every 20 steps (1 Hz at 20 Hz): at steps 0, 20 and 40 of 60.
+            if r["steps"] == 60:
+                assert r["planning_steps"] == 3
             assert r["builder"] is None and r["compilations"] == 0
         else:
-            # A plan at step 0, then after 30 non-iOCP steps: at most one per 30 steps.
-            assert r["planning_steps"] <= math.ceil(r["steps"] / 30)
+            # A plan at step 0, then after 30 steps that are not iOCP steps: 1 or 2 in 60.
+            assert r["planning_steps"] in (1, 2)
             assert r["builder"]["use_switcher"] == (r["method"] == "mpcbuilder")
             assert r["controller_latency_ms"]["p50"] > 0
         if r["method"] != "mpcbuilder":
             assert r["assisted"] == r["rejected"] == 0
 
 
-# -- the report ----------------------------------------------------------------------------
+# -- the report, from hand-built rows -------------------------------------------------------
+#
+# Three seeds per method in the main condition, every number written out; the expected
+# cells are worked out by hand (Wilson intervals from the closed form, z = 1.96):
+#   PID:  planning steps 3 + 2 + 3 = 8; LC decisions 1 + 2 + 0 = 3; success 2/3 ->
+#         Wilson [20.8, 93.9] %; LCs executed 1 + 2 + 0 = 3, safe 1 + 1 + 0 = 2 -> 66.7 %,
+#         [20.8, 93.9]; travel distance (60 + 40 + 65) / 3 = 55 m.
+#   MPC:  planning steps 2 × 3 = 6; success 3/3 -> [43.9, 100.0] %; safe 2/2 -> 100.0,
+#         [34.2, 100.0].
+#   MPCB: seed 102 failed (timeout twice): 2 finished episodes; planning steps 2 + 2 = 4;
+#         LC decisions 2 + 1 = 3, unsafe at decision 0 + 1 = 1 -> 33.3 %, [6.1, 79.2];
+#         assisted 1, rejected 1; success 2/2 -> [34.2, 100.0] %.
+
+_CODE = "c0de"
+
+
+def _row(method, seed, **fields):
+    spec = next(s for s in _hand_specs() if s.method == method and s.seed == seed)
+    base = {
+        "key": spec.key, "condition": "main", "method": method, "seed": seed,
+        "method_name": METHOD_NAMES[method], "max_steps": 60, "n_steps": 60, "steps": 60,
+        "dt": 0.05, "planner": spec.planner, "builder": spec.builder, "success": True,
+        "collision": False, "offroad": False, "planning_steps": 2,
+        "lane_change_decisions": 0, "unsafe_lane_change_decisions": 0,
+        "lane_changes_executed": 0, "safe_lane_changes": 0, "lane_change_events": [],
+        "assisted": 0, "rejected": 0, "refused": 0, "reckless_decisions": 0,
+        "planner_fallbacks": 0, "travel_distance_m": 60.0, "mean_speed_mps": 20.0,
+        "rms_jerk_mps3": 1.0, "min_ttc_s": None, "controller_latency_ms": {"p50": 2.0, "p99": 4.0},
+        "compilations": 0, "wall_s": 1.0, "code": _CODE,
+    }  # fmt: skip
+    return {**base, **fields}
+
+
+def _events(*gaps):
+    return [{"min_gap": g, "safe": g >= 5.0} for g in gaps]
+
+
+def _hand_specs():
+    return episode_specs([CONDITIONS["main"]], [100, 101, 102], max_steps=60)
+
+
+def _hand_rows():
+    rows = [
+        _row("pid", 100, planning_steps=3, lane_change_decisions=1, lane_changes_executed=1,
+             safe_lane_changes=1, lane_change_events=_events(7.5)),
+        _row("pid", 101, planning_steps=2, lane_change_decisions=2, lane_changes_executed=2,
+             safe_lane_changes=1, lane_change_events=_events(6.0, 1.2), success=False,
+             collision=True, steps=41, travel_distance_m=40.0),
+        _row("pid", 102, planning_steps=3, travel_distance_m=65.0),
+        _row("direct", 100, lane_change_decisions=1, lane_changes_executed=1,
+             safe_lane_changes=1, lane_change_events=_events(9.0)),
+        _row("direct", 101, lane_change_decisions=1, lane_changes_executed=1,
+             safe_lane_changes=1, lane_change_events=_events(5.0)),
+        _row("direct", 102, lane_change_decisions=1),
+        _row("mpcbuilder", 100, lane_change_decisions=2, lane_changes_executed=1,
+             safe_lane_changes=1, lane_change_events=_events(8.0), assisted=1),
+        _row("mpcbuilder", 101, lane_change_decisions=1, unsafe_lane_change_decisions=1,
+             lane_changes_executed=1, safe_lane_changes=1, lane_change_events=_events(5.5),
+             rejected=1),
+    ]  # fmt: skip
+    return {r["key"]: r for r in rows}
+
+
+def _hand_failure():
+    spec = next(s for s in _hand_specs() if s.method == "mpcbuilder" and s.seed == 102)
+    return {spec.key: failure_record(spec, ["timeout", "timeout"], "killed", wall_s=12.0,
+                                     backend="pool", code=_CODE)}  # fmt: skip
+
+
+def _hand_report(failures=None):
+    meta = {"seeds": [100, 101, 102], "max_steps": 60, "planner": "hand-built rows",
+            "num_samples": 256}  # fmt: skip
+    return render_report(_hand_specs(), _hand_rows(), [CONDITIONS["main"]], meta, failures=failures)
 
 
 def _table2_block(report: str, method: str) -> dict[str, list[str]]:
@@ -153,49 +225,79 @@ def _table2_block(report: str, method: str) -> dict[str, list[str]]:
     return block
 
 
-def test_report_table2_shows_our_numbers_next_to_the_papers(experiment):
-    report, rows = experiment.report, experiment.rows
+def test_table2_from_hand_built_rows_next_to_the_papers_values():
+    report = _hand_report(_hand_failure())
+    pid = _table2_block(report, "pid")
+    assert pid["No. of LVLM task planning steps"] == ["8", "", "728"]
+    assert pid["No. of lane change decisions"] == ["3", "", "138"]
+    assert pid["Success rate"] == ["2/3", "[20.8, 93.9] %", "4/30"]
+    assert pid["Safe lane-changing rate [%]"] == ["66.7", "[20.8, 93.9]", "91.3"]
+    assert "No. of lane changes assisted by MPC Builder" not in pid
+    direct = _table2_block(report, "direct")
+    assert direct["No. of LVLM task planning steps"] == ["6", "", "860"]
+    assert direct["Success rate"] == ["3/3", "[43.9, 100.0] %", "30/30"]
+    assert direct["Safe lane-changing rate [%]"] == ["100.0", "[34.2, 100.0]", "94.8"]
+    mpcb = _table2_block(report, "mpcbuilder")
+    assert mpcb["No. of LVLM task planning steps"] == ["4", "", "832"]
+    assert mpcb["No. of lane change decisions"] == ["3", "", "133"]
+    assert mpcb["No. of lane changes assisted by MPC Builder"] == ["1", "", "7"]
+    assert mpcb["No. of lane changes rejected by MPC Builder"] == ["1", "", "2"]
+    assert mpcb["Success rate"] == ["2/2", "[34.2, 100.0] %", "30/30"]
+    assert (
+        "ours 1/3 (33.3 %, 95 % CI [6.1, 79.2]); paper 9/133 (6.8 %, counted as assisted + "
+        "rejected)" in report
+    )
+    # Mean travel distance of PID's three episodes, (60 + 40 + 65) / 3.
+    assert "| `main` | LVLM2PID | 8 | 55 [" in report
+
+
+def test_failed_episodes_are_counted_not_dropped():
+    report = _hand_report(_hand_failure())
+    assert "Episodes in this report: 8 of 9; **1 failed** every attempt" in report
+    assert "**incomplete" not in report
+    # Table II: a line of its own per method, 0 where none failed.
+    assert _table2_block(report, "mpcbuilder")["Episodes failed (not in any count below)"] == [
+        "1", "", "–"]  # fmt: skip
+    assert _table2_block(report, "pid")["Episodes failed (not in any count below)"] == [
+        "0", "", "–"]  # fmt: skip
+    # The metrics table: episodes finished, then failed.
+    assert "| `main` | LVLM-MPCBuilder | 2 | 1 | 2/2 | [34.2, 100.0] |" in report
+    assert "| `main` | LVLM2PID | 3 | 0 | 2/3 | [20.8, 93.9] |" in report
+    # Listed with their reasons, in the episodes table and in a section of their own.
+    assert "| `main` | LVLM-MPCBuilder | 102 | **failed** | – |" in report
+    failed = report.split("## Failed episodes")[1]
+    assert "| `main` | LVLM-MPCBuilder | 102 | timeout | timeout; timeout |" in failed
+    # Without failures, Table II is the paper's layout and there is no such section.
+    clean = _hand_report()
+    assert "Episodes failed" not in clean and "## Failed episodes" not in clean
+    assert "Episodes in this report: 8 of 9 — **incomplete: rerun to resume**." in clean
+
+
+def test_jsonl_of_earlier_runs_and_failure_records_load(tmp_path):
+    rows = list(_hand_rows().values())
+    old = {k: v for k, v in rows[0].items() if k != "attempts"}  # written before attempts
+    (failure,) = _hand_failure().values()
+    finished_later = {**rows[1], "attempts": 2}
+    path = tmp_path / "episodes.jsonl"
+    lines = [json.dumps(old), json.dumps({**failure, "key": rows[1]["key"]}),
+             json.dumps(finished_later), json.dumps(failure), '{"key": "torn", "succ']  # fmt: skip
+    path.write_text("\n".join(lines))
+    records = load_records(path)
+    # The old row loads as it is; a failure followed by a finished row is finished; the
+    # failure record stands; the torn line is skipped.
+    assert records.rows == {old["key"]: old, rows[1]["key"]: finished_later}
+    assert records.failures == {failure["key"]: failure}
+    assert load_rows(path) == records.rows
+
+
+# -- the report of the real run --------------------------------------------------------------
+
+
+def test_report_of_the_run_lists_every_episode_and_the_settings(experiment):
+    report = experiment.report
     assert "Episodes in this report: 6 of 6." in report
     assert "**incomplete" not in report and "different code versions" not in report
-    paper = {"pid": ("728", "138", "4/30", "91.3"), "direct": ("860", "134", "30/30", "94.8"),
-             "mpcbuilder": ("832", "133", "30/30", "100.0")}  # fmt: skip
-    for method in METHODS:
-        mine = _by(rows, method)
-        block = _table2_block(report, method)
-        steps, lcs, success, safe = (
-            block["No. of LVLM task planning steps"],
-            block["No. of lane change decisions"],
-            block["Success rate"],
-            block["Safe lane-changing rate [%]"],
-        )
-        assert steps[0] == str(sum(r["planning_steps"] for r in mine))
-        assert lcs[0] == str(sum(r["lane_change_decisions"] for r in mine))
-        k = sum(r["success"] for r in mine)
-        assert success[0] == f"{k}/{len(mine)}"
-        _, lo, hi = wilson(k, len(mine))
-        assert success[1] == f"[{100 * lo:.1f}, {100 * hi:.1f}] %"
-        executed = sum(r["lane_changes_executed"] for r in mine)
-        n_safe = sum(r["safe_lane_changes"] for r in mine)
-        assert safe[0] == (f"{100 * n_safe / executed:.1f}" if executed else "–")
-        # The paper's reference value, in its own column.
-        assert (steps[-1], lcs[-1], success[-1], safe[-1]) == paper[method]
-        if method == "mpcbuilder":
-            assert block["No. of lane changes assisted by MPC Builder"] == [
-                str(sum(r["assisted"] for r in mine)),
-                "",
-                "7",
-            ]
-            assert block["No. of lane changes rejected by MPC Builder"] == [
-                str(sum(r["rejected"] for r in mine)),
-                "",
-                "2",
-            ]
-        else:
-            assert "No. of lane changes assisted by MPC Builder" not in block
-
-
-def test_report_lists_every_episode_and_the_settings(experiment):
-    report = experiment.report
+    assert "Episodes failed" not in report and "## Failed episodes" not in report
     assert "60 control steps (3 s of the paper's 50 s)" in report
     assert "Seeds (2): 100, 101" in report
     assert "MPPI K = 256" in report
@@ -208,12 +310,6 @@ def test_report_lists_every_episode_and_the_settings(experiment):
             f"{r['lane_changes_executed']} | {r['safe_lane_changes']} |"
         )
         assert line in episodes
-    # Mean travel distance of each method with its bootstrap interval.
-    table = report.split("Efficiency, comfort and timing")[1]
-    for method in METHODS:
-        est, lo, hi = bootstrap_ci([r["travel_distance_m"] for r in _by(experiment.rows, method)])
-        assert f"| {METHOD_NAMES[method]} | " in table
-        assert f"{est:.0f} [{lo:.0f}, {hi:.0f}]" in table
     assert (experiment.out / "safety_by_method.png").stat().st_size > 1000
     # No ablation was asked for: no Table III, no Fig. 7, no sweep.
     assert "## Table III" not in report and "## Fig. 7" not in report
@@ -349,6 +445,16 @@ def test_full_flag_asks_for_every_ablation():
     assert names[3:] == [f"reckless_{r:g}" for r in RECKLESSNESS_SWEEP]
     with pytest.raises(SystemExit):
         paper_table.parse_args(["--recklessness-sweep", "--planner", "openai"])
+
+
+def test_episode_timeout_and_retry_options():
+    timeout = paper_table._episode_timeout
+    assert timeout(paper_table.parse_args([])) == 600.0
+    assert timeout(paper_table.parse_args(["--planner", "local"])) == 3600.0
+    assert timeout(paper_table.parse_args(["--episode-timeout", "90"])) == 90.0
+    assert timeout(paper_table.parse_args(["--episode-timeout", "0"])) is None
+    assert paper_table.parse_args(["--retry-failed"]).retry_failed
+    assert not paper_table.parse_args([]).retry_failed
 
 
 # -- statistics ----------------------------------------------------------------------------

@@ -1,22 +1,12 @@
-"""The README's code runs and prints what the README says it prints."""
+"""The README starts with the two set-up commands, and CI runs exactly its test command.
 
-import contextlib
-import io
+The README's code blocks run in ``tests/test_docs.py``, with every page of the docs.
+"""
+
 import re
 from pathlib import Path
 
 README = Path(__file__).resolve().parent.parent / "README.md"
-
-
-def test_readme_example_runs_and_prints_what_it_claims():
-    text = README.read_text()
-    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
-    claims = re.findall(r"# -> (.*)", block)
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        exec(compile(block, "README.md", "exec"), {})
-    printed = out.getvalue().strip().splitlines()
-    assert claims and printed[: len(claims)] == claims
 
 
 def test_readme_starts_with_the_two_commands():
@@ -34,3 +24,8 @@ def test_readme_starts_with_the_two_commands():
     assert [step.strip() for step in test_command.split("&&")] == [
         line for line in ci if line.startswith(("pip ", "python "))
     ]
+
+
+def test_readme_is_one_screen_for_users():
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 220, f"README has {len(lines)} lines; measurement logs go to docs/"

@@ -86,8 +86,8 @@ def test_small_loop_kernels_reach_xla(max_bytes, hoisted):
     # In a fresh process: XLA reads the flag when its backend starts. An unbatched
     # 20-step rollout is hoisted into one kernel (XLA tags it xla_cpu_small_call) or not.
     code = (
-        "import mpcbuilder, jax, jax.numpy as jnp\n"
-        f"mpcbuilder.use_small_loop_kernels({max_bytes})\n"
+        "import mpcbuilder.runtime, jax, jax.numpy as jnp\n"
+        f"mpcbuilder.runtime.use_small_loop_kernels({max_bytes})\n"
         "def body(c, u):\n"
         "    x, v = c\n"
         "    return (x + v * jnp.cos(u) * 0.05, v + u * 0.05), x\n"

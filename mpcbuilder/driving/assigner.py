@@ -13,7 +13,7 @@ From a :class:`~mpcbuilder.driving.tasks.Task` and an
   slots with an activity mask, so the structure does not depend on the traffic.
 
 The rules are one object with one method (:meth:`HighwayAssigner.assign`); a user swaps
-in their own by passing any object with that method to :class:`~mpcbuilder.MPCBuilder`.
+in their own by passing any object with that method to :class:`~mpcbuilder.driving.MPCBuilder`.
 Primitive weights and bounds come from template primitives given at construction; only
 the numbers of the moment are filled in.
 """

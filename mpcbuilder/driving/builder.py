@@ -13,6 +13,7 @@ import dataclasses
 import time
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
 
 from mpcbuilder.driving.assigner import Assigner, HighwayAssigner
@@ -25,7 +26,7 @@ from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
-from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult, ego_xy
+from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
 
 #: A lane change counts as completed once the ego is this close to the target centre [m].
 LANE_REACHED = 0.5
@@ -69,6 +70,15 @@ class BuilderStats:
     refused: int = 0  # no such lane
     completed: int = 0
     aborted: int = 0  # accepted, then infeasible before the ego left its lane
+    # IDLE requested while a lane change was in progress: resolved as "keep the target
+    # lane", which, once switched to, drops LaneChange's gap constraints and the abort path
+    # for the rest of the manoeuvre (counted, not changed: issue #14, item 5).
+    idle_in_lane_change: int = 0
+
+
+def _ego_xy(states: dict[str, Any]) -> Any:
+    """The switcher's readout: predicted ego ``(x, y)`` per stage, ``(N + 1, 2)``."""
+    return jnp.stack([states["x"], states["y"]], axis=-1)
 
 
 def _ego_state(obs: Observation) -> dict[str, np.ndarray]:
@@ -127,7 +137,7 @@ class MPCBuilder:
             self.solver,
             n_max=n_max,
             rho=rho,
-            readout=ego_xy,
+            readout=_ego_xy,
             direct=not use_switcher,
             cache_size=cache_size,
             share_cache=share_cache,
@@ -257,13 +267,17 @@ class MPCBuilder:
         return tuple(e for e in entries if e is not None)
 
     # ----- commands --------------------------------------------------------------------
+    def lane_change_in_progress(self, obs: Observation) -> bool:
+        """Whether the task being executed is a lane change whose target lane the ego has
+        not reached yet (``|y - y_target| >= LANE_REACHED`` in ``obs``)."""
+        self._require_reset()
+        current = self._task
+        return current.is_lane_change and not self._reached(current, obs)
+
     def continues(self, command: Command, obs: Observation) -> bool:
         """Whether ``command`` repeats the lane change in progress: :meth:`request` then
         continues it ("keep changing lanes") instead of starting one more lane change."""
-        self._require_reset()
-        current = self._task
-        in_progress = current.is_lane_change and not self._reached(current, obs)
-        return command is current.command and in_progress
+        return command is self.task.command and self.lane_change_in_progress(obs)
 
     def request(self, command: Command, obs: Observation) -> None:
         """A new command from the planner (resolved against the committed lane)."""
@@ -274,6 +288,8 @@ class MPCBuilder:
             self._retarget(current)  # "keep changing lanes": continue, not one more lane
             return
         self._last_command = command
+        if command is Command.IDLE and self.lane_change_in_progress(obs):
+            self.stats.idle_in_lane_change += 1  # becomes "keep the target lane" below
         try:
             task = resolve(command, current.lane, obs.n_lanes)
         except TaskRefused as err:

@@ -7,7 +7,7 @@ switcher (eq. 15), all of them in one compiled call, and the planner reads which
 feasible right now and, for the others, the structured reason.
 
 :class:`MenuEntry` is one command's verdict; :func:`check_all` is the compiled part (a
-tuple of OCPs, one dispatch); :meth:`mpcbuilder.MPCBuilder.feasibility_menu` builds the
+tuple of OCPs, one dispatch); :meth:`mpcbuilder.driving.MPCBuilder.feasibility_menu` builds the
 OCPs from an observation and calls it.
 """
 

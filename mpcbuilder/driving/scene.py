@@ -83,7 +83,13 @@ class Observation:
         return int(self.lane_of(self.ego[1]))
 
     def vehicles_in_lane(self, lane: int) -> np.ndarray:
-        """Rows of :attr:`vehicles` whose closest lane is ``lane``."""
+        """Rows of :attr:`vehicles` whose closest lane is ``lane``.
+
+        This is the controller's lane membership (the Primitive Assigner picks leaders and
+        followers with it): each car is in exactly one lane. The experiment's metrics use
+        body overlap instead (:func:`mpcbuilder.driving.envs.gaps.lane_members`), where a
+        car straddling a line is in both; the episode log records the gaps by both.
+        """
         if len(self.vehicles) == 0:
             return self.vehicles
         return self.vehicles[self.lane_of(self.vehicles[:, 1]) == lane]

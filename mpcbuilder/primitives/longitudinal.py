@@ -74,9 +74,15 @@ class AdaptiveCruise(Primitive):
     leader ahead is ``x_pv - x``, which is what is tracked here.
     ``g = [a_min - a, a - a_max, d_safe(v) - (x_pv - x)]`` with
     ``d_safe(v) = d_safe_acc + max(0, v - v_lead)^2 / (2 * brake_decel)``. With the default
-    ``brake_decel = inf`` the margin vanishes and this is Table I's constraint exactly;
-    a finite ``brake_decel`` (the highway loop uses 4 m/s^2) grows the distance with the
-    closing speed, because a 1 s horizon cannot see the braking distance by itself
+    ``brake_decel = inf`` the margin vanishes, and what remains departs from Table I's
+    ``d_safe^acc - ||x - x_pv||`` in one point: the distance is the *signed* gap
+    ``x_pv - x``, not its norm. The two agree while the predicted leader is ahead
+    (``x_pv >= x``); once a predicted ego would pass it, Table I's norm grows again and
+    counts an ego more than ``d_safe_acc`` past its leader as safe, while the signed gap
+    keeps the constraint violated (``d_safe - (x_pv - x) > d_safe``): a predicted path that
+    passes the assigned leader within the horizon is never feasible here. A finite
+    ``brake_decel`` (the highway loop uses 4 m/s^2) grows the distance with the closing
+    speed, because a 1 s horizon cannot see the braking distance by itself
     (``../shared/notes/closed_loop_findings.md``).
 
     Attributes:
@@ -85,7 +91,7 @@ class AdaptiveCruise(Primitive):
       time_gap: extra target gap per unit of ego speed [s], default 0 (Table I).
       d_safe_acc: minimum centre-to-centre gap [m], default 10 (a 5 m bumper gap).
       brake_decel: braking deceleration used for the closing-speed margin [m/s^2],
-        default inf (no margin, the paper's form).
+        default inf (no margin; the signed gap still departs from Table I, see above).
       weights: ``Q``, default ``(0.5, 0.05, 5e-4)``.
       a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
     """

@@ -62,7 +62,7 @@ def test_unknown_names_missing_and_foreign_files_are_refused(tmp_path):
 
 def test_server_cpus_avoid_this_process_when_it_is_pinned():
     if not hasattr(os, "sched_getaffinity") or (os.cpu_count() or 1) < 2:
-        pytest.skip("needs CPU affinity and two cores")
+        pytest.skip("machine: needs CPU affinity and two cores")
     mine = os.sched_getaffinity(0)
     try:
         os.sched_setaffinity(0, {min(mine)})

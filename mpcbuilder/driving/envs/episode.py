@@ -25,8 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from mpcbuilder.driving.builder import LANE_REACHED
 from mpcbuilder.driving.commands import MPC_COMMANDS, Command
-from mpcbuilder.driving.envs.gaps import lane_gaps, unsafe_at_decision
+from mpcbuilder.driving.envs.gaps import lane_gaps, nearest_centre_gaps, unsafe_at_decision
 from mpcbuilder.driving.envs.highway import HighwayAdapter, StepInfo
 from mpcbuilder.driving.feedback import SwitchStatus
 from mpcbuilder.driving.scene import Observation
@@ -70,9 +71,23 @@ class DecisionRecord:
     """One planning step.
 
     Attributes:
-      continues: the command repeats the lane change in progress, which MPC Builder
-        continues (:meth:`mpcbuilder.MPCBuilder.continues`): not a new lane-change
-        decision, and not scored as one.
+      unsafe_at_decision: a new lane-change decision (neither a fallback nor a
+        continuation) whose target lane, ``relative_to + offset``, is off the road or has
+        a bumper gap below 5 m in this step's observation
+        (:func:`~mpcbuilder.driving.envs.gaps.unsafe_at_decision`).
+      continues: the command repeats the lane change in progress and the controller
+        continues it: for the MPC methods :meth:`mpcbuilder.driving.MPCBuilder.continues`; for
+        the PID baseline, a repeat that highway-env's controller ignores because the next
+        lane is off the road (a repeat with a lane beyond is, in highway-env, a new lane
+        change one lane further). Not a new lane-change decision, and not scored as one.
+      relative_to: the lane the command was resolved against: the builder's committed
+        lane (the target lane while a lane change is under way), highway-env's target
+        lane for the PID baseline. None in logs written before it was recorded.
+      idle_in_lane_change: IDLE (not a fallback) while a lane change was in progress: the
+        builder resolves it as "keep the target lane", which drops LaneChange's gap
+        constraints and the abort path for the rest of the manoeuvre. Recorded so the
+        metrics can count it and what followed (MPC methods; False for PID, whose IDLE
+        keeps highway-env's lane change as it is).
     """
 
     step: int
@@ -84,6 +99,8 @@ class DecisionRecord:
     latency_s: float
     info: dict[str, Any]
     continues: bool = False
+    relative_to: int | None = None
+    idle_in_lane_change: bool = False
 
 
 @dataclasses.dataclass
@@ -103,6 +120,9 @@ class EpisodeLog:
         default_factory=list
     )  # 0 feasible, 1 assisted, 2 rejected
     gaps: list[np.ndarray] = dataclasses.field(default_factory=list)  # (lanes, 2) front/rear
+    # The same gaps by the controller's lane membership (nearest lane centre), where it
+    # differs from the metric's (body overlap): see mpcbuilder.driving.envs.gaps.
+    gaps_nearest: list[np.ndarray] = dataclasses.field(default_factory=list)
     ttc: list[float] = dataclasses.field(default_factory=list)
     latency_s: list[float] = dataclasses.field(default_factory=list)
     decisions: list[DecisionRecord] = dataclasses.field(default_factory=list)
@@ -121,6 +141,7 @@ class EpisodeLog:
             "task_lane": np.asarray(self.task_lane, int),
             "status": np.asarray(self.status, int),
             "gaps": np.asarray(self.gaps),
+            "gaps_nearest": np.asarray(self.gaps_nearest),
             "ttc": np.asarray(self.ttc),
             "latency_s": np.asarray(self.latency_s),
         }
@@ -143,7 +164,7 @@ def run_episode(
     Args:
       adapter: the highway scenario (discrete mode for ``"pid"``, continuous otherwise).
       planner: any :class:`planner.base.Planner`.
-      builder: an :class:`~mpcbuilder.MPCBuilder` for the MPC methods (its
+      builder: an :class:`~mpcbuilder.driving.MPCBuilder` for the MPC methods (its
         ``use_switcher`` must match the method), None for ``"pid"``.
       config: loop settings.
       seed: the episode seed (scene, planner and solver).
@@ -183,10 +204,18 @@ def run_episode(
             decision = planner.plan(seen, feedback, **extra)
             latency = time.perf_counter() - tp
             command = decision.command
-            relative_to = builder.task.lane if builder is not None else None
+            # A decision is scored against the lane the controller resolves it against,
+            # and a repeat the controller continues is no new decision.
+            if builder is not None:
+                relative_to = builder.task.lane
+                continues = builder.continues(command, obs)
+                idle_in_lc = command is Command.IDLE and builder.lane_change_in_progress(obs)
+            else:  # PID: highway-env moves its own target lane
+                relative_to = int(adapter.unwrapped.vehicle.target_lane_index[2])
+                continues = _pid_continues(command, relative_to, obs)
+                idle_in_lc = False
             # A fallback is no decision, and a repeated lane change is its continuation:
             # neither is scored as a new lane-change decision.
-            continues = builder is not None and builder.continues(command, obs)
             new = not decision.fallback and not continues
             log.decisions.append(
                 DecisionRecord(
@@ -199,6 +228,8 @@ def run_episode(
                     latency_s=latency,
                     info=dict(decision.info, **({"menu_s": menu_s} if extra else {})),
                     continues=continues,
+                    relative_to=relative_to,
+                    idle_in_lane_change=idle_in_lc and not decision.fallback,
                 )
             )
             # A fallback ("keep the current task") is no new request: re-requesting a
@@ -234,6 +265,19 @@ def run_episode(
         log.builder_stats = dataclasses.asdict(builder.stats)
     log.wall_s = time.perf_counter() - t0
     return log
+
+
+def _pid_continues(command: Command, target: int, obs: Observation) -> bool:
+    """A PID lane-change command that highway-env treats as "continue": a lane change to
+    ``target`` is under way in the command's direction (the ego is not yet within
+    ``LANE_REACHED`` of its centre, which lies on the command's side) and the lane beyond
+    is off the road, so ``ControlledVehicle.act`` clips the new target lane back to
+    ``target``."""
+    if not command.is_lane_change:
+        return False
+    dy = float(obs.lane_centers[target] - obs.ego[1])
+    under_way = abs(dy) >= LANE_REACHED and np.sign(dy) == command.lane_offset
+    return under_way and not 0 <= target + command.lane_offset < obs.n_lanes
 
 
 def _commands_of(planner: Any) -> tuple[Command, ...]:
@@ -285,6 +329,7 @@ def _record_scene(log: EpisodeLog, obs: Observation) -> None:
     log.lane.append(obs.ego_lane)
     gaps = [lane_gaps(obs, i) for i in range(obs.n_lanes)]
     log.gaps.append(np.array([[g.front_gap, g.rear_gap] for g in gaps]))
+    log.gaps_nearest.append(np.array([nearest_centre_gaps(obs, i) for i in range(obs.n_lanes)]))
     log.ttc.append(gaps[obs.ego_lane].ttc_front)
 
 

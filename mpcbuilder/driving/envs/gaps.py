@@ -20,6 +20,17 @@ gap check and the adapter's ground-truth query, so they can never disagree:
 
 Only vehicles in the observation count, so the perception range of the adapter (200 m by
 default) bounds what "no leader" means.
+
+**The controller's definition differs.** The Primitive Assigner picks a lane's leader and
+follower by the *nearest lane centre* (:meth:`Observation.leader` /
+:meth:`Observation.follower`: a car belongs to exactly one lane, the one within
+``lane_width / 2`` = 2 m of its centre; the leader is strictly ahead, ``x > x_ego``, the
+follower level or behind). A car 2.1 m off a lane centre is in that lane for the metric and
+in the next one for the controller. :func:`nearest_centre_gaps` gives the gaps by the
+controller's definition, so that episodes can count where the two disagree
+(:func:`mpcbuilder.driving.envs.metrics.summarize`, ``membership_*`` keys); the metric
+itself keeps the body-overlap definition above, the conservative one of the two (a car
+straddling a line is a neighbour in both lanes) and highway-env's own.
 """
 
 from __future__ import annotations
@@ -111,6 +122,30 @@ def lane_gaps(observation: Observation, lane: int) -> LaneGaps:
         elif closing > 0.0:
             ttc = front / closing
     return LaneGaps(lane, front, rear, ttc, leader, follower)
+
+
+def nearest_centre_gaps(observation: Observation, lane: int) -> tuple[float, float]:
+    """Bumper gaps ``(front, rear)`` to the leader and follower in ``lane`` as the
+    controller's assigner sees them (nearest lane centre, see the module docstring).
+
+    ``inf`` where there is no such vehicle. Not the metric's definition (:func:`lane_gaps`).
+
+    Example:
+      >>> obs = Observation(0.0, ego=(0, 4, 0, 25), vehicles=[(20, 6.1, 20, 0), (-8, 5.5, 25, 0)],
+      ...                   lane_centers=(0, 4, 8))
+      >>> nearest_centre_gaps(obs, 1)  # the car 2.1 m off lane 1's centre is lane 2's
+      (inf, 3.0)
+      >>> g = lane_gaps(obs, 1)  # the body-overlap metric counts it in lane 1
+      >>> g.front_gap, g.rear_gap
+      (15.0, 3.0)
+    """
+    if not 0 <= lane < observation.n_lanes:
+        raise ValueError(f"lane {lane} is not on the road (lanes 0..{observation.n_lanes - 1})")
+    x_ego = float(observation.ego[0])
+    leader, follower = observation.leader(lane), observation.follower(lane)
+    front = math.inf if leader is None else float(leader[0] - x_ego - VEHICLE_LENGTH)
+    rear = math.inf if follower is None else float(x_ego - follower[0] - VEHICLE_LENGTH)
+    return front, rear
 
 
 def target_lane(observation: Observation, command: Command, current_lane: int | None = None) -> int:

@@ -1,10 +1,12 @@
 """highway-env adapter: the paper's congested three-lane scenario behind a small interface.
 
-:class:`HighwayAdapter` wraps highway-env's ``highway-v0`` (highway-env 1.12, gymnasium 1.x)
-and speaks mpcbuilder's vocabulary: it returns :class:`~mpcbuilder.driving.scene.Observation` values
-built from ground truth (``env.unwrapped``), takes the control ``u = (a, delta)`` in SI units
-and maps it to highway-env's ``[-1, 1]`` action box, and reports crash / off-road / time in a
-:class:`StepInfo`. Two modes:
+:class:`HighwayAdapter` drives :class:`~mpcbuilder.driving.envs.highway_gym.TrafficAroundEgoEnv`
+(highway-env's ``highway-v0`` with traffic behind the ego; the gymnasium environment
+registered as ``"mpcbuilder/highway-congested-v0"``, highway-env 1.12, gymnasium 1.x) and
+speaks mpcbuilder's vocabulary: it returns :class:`~mpcbuilder.driving.scene.Observation`
+values built from ground truth (``env.unwrapped``), takes the control ``u = (a, delta)`` in
+SI units and maps it to highway-env's ``[-1, 1]`` action box, and reports crash / off-road /
+time in a :class:`StepInfo`. Two modes:
 
 - continuous (the MPC methods): ``ContinuousAction`` (acceleration + front-wheel steering),
   simulation 20 Hz = policy 20 Hz, so one :meth:`HighwayAdapter.step` is one Euler step of
@@ -13,10 +15,11 @@ and maps it to highway-env's ``[-1, 1]`` action box, and reports crash / off-roa
   1 Hz, driven by :meth:`HighwayAdapter.step_command` with a
   :class:`~mpcbuilder.driving.commands.Command`.
 
-highway-env spawns every vehicle ahead of the previous one and the ego first, so nothing is
-behind the ego at t = 0. The environment class here spawns ``n_behind`` NPCs before the ego.
-
-The env is constructed directly (no gymnasium registration, no global side effects):
+The pieces live by concept: the scenario in :mod:`~mpcbuilder.driving.envs.highway_config`
+(:class:`HighwayConfig`), the gymnasium environment and its remaining private highway-env
+hooks in :mod:`~mpcbuilder.driving.envs.highway_gym`, the world-to-pixel map in
+:mod:`~mpcbuilder.driving.envs.pixels` (:class:`PixelTransform`); this module re-exports
+them. The adapter builds its env directly (no gymnasium wrappers, no registry lookup):
 
     >>> adapter = HighwayAdapter(HighwayConfig(vehicles_count=10, n_behind=3))
     >>> obs = adapter.reset(seed=0)
@@ -29,232 +32,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
 
 import numpy as np
-from highway_env import utils
-from highway_env.envs.highway_env import HighwayEnv
-from highway_env.vehicle.graphics import VehicleGraphics
-from highway_env.vehicle.kinematics import Vehicle
 
 from mpcbuilder.driving.commands import PID_COMMANDS, Command
 from mpcbuilder.driving.envs.gaps import LaneGaps, lane_gaps
+from mpcbuilder.driving.envs.highway_config import HighwayConfig
+from mpcbuilder.driving.envs.highway_gym import TrafficAroundEgoEnv
+from mpcbuilder.driving.envs.pixels import PixelTransform
 from mpcbuilder.driving.scene import Observation
 
 __all__ = ["HighwayAdapter", "HighwayConfig", "PixelTransform", "StepInfo", "TrafficAroundEgoEnv"]
-
-#: Colour of the ego in both modes (highway-env draws a continuous-action ego yellow).
-EGO_COLOR = VehicleGraphics.GREEN
-CRASH_COLOR = VehicleGraphics.RED
-
-
-@dataclasses.dataclass(frozen=True)
-class HighwayConfig:
-    """The scenario. Defaults are the paper's (Section V) with the tested notes' choices.
-
-    Attributes:
-      lanes: number of lanes (3).
-      vehicles_count: other vehicles, those behind the ego included (40).
-      n_behind: how many of them spawn behind the ego (10).
-      density: highway-env ``vehicles_density``; 2 halves the default spacing (congested).
-      duration: episode length [s] (50); the episode is truncated after exactly
-        ``round(duration * policy_frequency)`` steps, counted as integers (1000 at 20 Hz).
-      discrete: False: continuous (a, delta) at ``control_frequency``; True: the LVLM2PID
-        baseline, ``DiscreteMetaAction`` at ``discrete_frequency``.
-      control_frequency: continuous-mode policy frequency [Hz] (20 -> dt = 0.05 s).
-      simulation_frequency: highway-env integration frequency [Hz] (20). Must be a multiple
-        of the policy frequency; keep it equal to ``control_frequency`` for the one-step =
-        one-Euler-step property.
-      discrete_frequency: discrete-mode policy frequency [Hz] (1).
-      target_speeds: discrete-mode target speeds [m/s] (20, 25, 30).
-      acceleration_range: [m/s^2] mapped to highway-env's -1..1 (-5, 5).
-      steering_range: front-wheel angle [rad] mapped to -1..1 (-pi/4, pi/4).
-      out_of_range: what :meth:`HighwayAdapter.step` does with a control outside the ranges:
-        ``"clip"`` (default) clips to the range and sets :attr:`StepInfo.clipped`;
-        ``"raise"`` raises ValueError. Non-finite controls always raise.
-      ego_speed: ego initial speed [m/s] (25).
-      ego_spacing: spacing factor between the last car behind and the ego, in highway-env's
-        ``create_random`` units; None (default) uses the traffic's own ``1 / density``.
-      initial_lane: the ego's lane at reset, None for random.
-      perception_range: vehicles farther than this (Euclidean, centre to centre) from the
-        ego are left out of the observation [m] (200, highway-env's own range).
-      offroad_terminal: terminate the episode when the ego's centre leaves the road.
-      other_vehicles_type: highway-env class path of the NPCs (IDM + MOBIL).
-      seed: base seed: ``reset()`` without a seed uses ``seed + number of earlier resets``.
-      render: enable :meth:`HighwayAdapter.render` (``render_mode="rgb_array"``).
-      image_in_observation: attach the BEV frame to every observation (needs ``render``).
-      screen_width, screen_height: frame size [px] (800 x 200).
-      scaling: pixels per metre (5).
-      centering: where the ego sits in the frame, as fractions of (width, height).
-      kinematics_vehicles: rows of highway-env's own Kinematics observation (15); the adapter
-        does not use it, it is kept as in the notes for anyone reading ``env.unwrapped``.
-    """
-
-    lanes: int = 3
-    vehicles_count: int = 40
-    n_behind: int = 10
-    density: float = 2.0
-    duration: float = 50.0
-    discrete: bool = False
-    control_frequency: int = 20
-    simulation_frequency: int = 20
-    discrete_frequency: int = 1
-    target_speeds: tuple[float, ...] = (20.0, 25.0, 30.0)
-    acceleration_range: tuple[float, float] = (-5.0, 5.0)
-    steering_range: tuple[float, float] = (-math.pi / 4, math.pi / 4)
-    out_of_range: str = "clip"
-    ego_speed: float = 25.0
-    ego_spacing: float | None = None
-    initial_lane: int | None = None
-    perception_range: float = 200.0
-    offroad_terminal: bool = True
-    other_vehicles_type: str = "highway_env.vehicle.behavior.IDMVehicle"
-    seed: int = 0
-    render: bool = False
-    image_in_observation: bool = False
-    screen_width: int = 800
-    screen_height: int = 200
-    scaling: float = 5.0
-    centering: tuple[float, float] = (0.5, 0.5)
-    kinematics_vehicles: int = 15
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.n_behind <= self.vehicles_count:
-            raise ValueError(f"n_behind={self.n_behind} must be in 0..vehicles_count")
-        if self.simulation_frequency % self.policy_frequency:
-            # highway-env runs int(sim // policy) frames per step: a non-multiple silently
-            # drops time (sim 15 / policy 20 runs zero frames).
-            raise ValueError(
-                f"simulation_frequency {self.simulation_frequency} must be a multiple of the "
-                f"policy frequency {self.policy_frequency}"
-            )
-        if self.out_of_range not in ("clip", "raise"):
-            raise ValueError(f"out_of_range must be 'clip' or 'raise', got {self.out_of_range!r}")
-        if self.image_in_observation and not self.render:
-            raise ValueError("image_in_observation needs render=True")
-        if self.initial_lane is not None and not 0 <= self.initial_lane < self.lanes:
-            raise ValueError(f"initial_lane {self.initial_lane} is not a lane")
-        for name in ("acceleration_range", "steering_range"):
-            lo, hi = getattr(self, name)
-            if not lo < hi:
-                raise ValueError(f"{name} must be (low, high) with low < high")
-
-    @property
-    def policy_frequency(self) -> int:
-        """Steps per second of the active mode [Hz]."""
-        return self.discrete_frequency if self.discrete else self.control_frequency
-
-    @property
-    def dt(self) -> float:
-        """Time per :meth:`HighwayAdapter.step` [s] (0.05 continuous, 1.0 discrete)."""
-        return 1.0 / self.policy_frequency
-
-    @property
-    def n_steps(self) -> int:
-        """Steps per episode (1000 continuous, 50 discrete for 50 s)."""
-        return round(self.duration * self.policy_frequency)
-
-    def env_config(self) -> dict:
-        """The highway-env configuration dict this scenario stands for."""
-        if self.discrete:
-            action = {"type": "DiscreteMetaAction", "target_speeds": list(self.target_speeds)}
-        else:
-            action = {
-                "type": "ContinuousAction",
-                "longitudinal": True,
-                "lateral": True,
-                "acceleration_range": list(self.acceleration_range),
-                "steering_range": list(self.steering_range),
-                "clip": True,
-            }
-        return {
-            "lanes_count": self.lanes,
-            "vehicles_count": self.vehicles_count,
-            "vehicles_density": self.density,
-            # highway-env truncates on a float sum of 1/policy that falls short of 50 after
-            # 1000 steps; the adapter counts steps itself, this only keeps it out of the way.
-            "duration": self.duration + 2 * self.dt,
-            "simulation_frequency": self.simulation_frequency,
-            "policy_frequency": self.policy_frequency,
-            "action": action,
-            "observation": {
-                "type": "Kinematics",
-                "vehicles_count": self.kinematics_vehicles,
-                "features": ["presence", "x", "y", "vx", "vy", "heading"],
-                "absolute": True,
-                "normalize": False,
-                "clip": False,
-                "see_behind": True,
-                "order": "sorted",
-            },
-            "offroad_terminal": self.offroad_terminal,
-            "other_vehicles_type": self.other_vehicles_type,
-            "initial_lane_id": self.initial_lane,
-            "screen_width": self.screen_width,
-            "screen_height": self.screen_height,
-            "scaling": self.scaling,
-            "centering_position": list(self.centering),
-            # Keys of TrafficAroundEgoEnv.
-            "vehicles_behind": self.n_behind,
-            "ego_speed": self.ego_speed,
-            "ego_spacing": self.ego_spacing if self.ego_spacing is not None else 1 / self.density,
-        }
-
-
-class TrafficAroundEgoEnv(HighwayEnv):
-    """``highway-v0`` with ``vehicles_behind`` NPCs spawned behind the ego.
-
-    highway-env's ``Vehicle.create_random`` always places a new car ahead of the frontmost
-    one; the stock env creates the ego first, so nobody follows it. Here the first
-    ``vehicles_behind`` NPCs are created before the ego, the ego next (``ego_spacing`` ahead
-    of them), then the rest ahead. All randomness still goes through ``road.np_random``, so a
-    seed fixes the scene. The ego is ``road.vehicles[0]`` as in the stock env. ``render``
-    colours the ego green (red once crashed) whatever its class.
-    """
-
-    @classmethod
-    def default_config(cls) -> dict:
-        config = super().default_config()
-        config.update({"vehicles_behind": 0, "ego_speed": 25.0})
-        return config
-
-    def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
-        self.frame_sink: list[np.ndarray] | None = None
-        super().__init__(config=config, render_mode=render_mode)
-
-    def _create_vehicles(self) -> None:
-        npc_type = utils.class_from_path(self.config["other_vehicles_type"])
-        spacing = 1 / self.config["vehicles_density"]
-        n_behind = self.config["vehicles_behind"]
-
-        def spawn_npc() -> None:
-            npc = npc_type.create_random(self.road, spacing=spacing)
-            npc.randomize_behavior()
-            self.road.vehicles.append(npc)
-
-        for _ in range(n_behind):
-            spawn_npc()
-        base = Vehicle.create_random(
-            self.road,
-            speed=self.config["ego_speed"],
-            lane_id=self.config["initial_lane_id"],
-            spacing=self.config["ego_spacing"],
-        )
-        ego = self.action_type.vehicle_class(self.road, base.position, base.heading, base.speed)
-        self.controlled_vehicles = [ego]
-        self.road.vehicles.insert(0, ego)
-        for _ in range(self.config["vehicles_count"] - n_behind):
-            spawn_npc()
-
-    def render(self) -> np.ndarray | None:
-        if self.vehicle is not None:
-            self.vehicle.color = CRASH_COLOR if self.vehicle.crashed else EGO_COLOR
-        return super().render()
-
-    def _automatic_rendering(self) -> None:
-        # Intermediate simulation frames of a multi-frame step (discrete mode), on request.
-        if self.frame_sink is not None and self.render_mode == "rgb_array":
-            self.frame_sink.append(self.render())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -290,49 +78,6 @@ class StepInfo:
         return self.terminated or self.truncated
 
 
-@dataclasses.dataclass(frozen=True)
-class PixelTransform:
-    """World metres -> frame pixels for a frame rendered with the ego at ``center``.
-
-    ``pixel = (world - origin) * scaling`` with ``origin = center - centering * size /
-    scaling``: column from x, row from y (both increase right / down; lane 0 is at the top).
-    highway-env truncates to integers when drawing; this returns floats (< 1 px apart).
-
-    Attributes:
-      center: world ``(x, y)`` the frame is centred on (the ego's position at render time).
-      scaling: pixels per metre.
-      width, height: frame size [px].
-      centering: fractions of (width, height) where ``center`` is drawn.
-
-    Example:
-      >>> tf = PixelTransform(center=(100.0, 4.0), scaling=5.0, width=800, height=200)
-      >>> tf([[100.0, 4.0], [110.0, 8.0]]).tolist()
-      [[400.0, 100.0], [450.0, 120.0]]
-    """
-
-    center: tuple[float, float]
-    scaling: float
-    width: int
-    height: int
-    centering: tuple[float, float] = (0.5, 0.5)
-
-    @property
-    def origin(self) -> np.ndarray:
-        """World ``(x, y)`` of pixel ``(0, 0)``."""
-        size = np.array([self.width, self.height], dtype=np.float64)
-        return (
-            np.asarray(self.center, np.float64) - np.asarray(self.centering) * size / self.scaling
-        )
-
-    def __call__(self, xy: Sequence | np.ndarray) -> np.ndarray:
-        """Map ``(..., 2)`` world points to ``(..., 2)`` pixel ``(column, row)`` floats."""
-        return (np.asarray(xy, dtype=np.float64) - self.origin) * self.scaling
-
-    def inverse(self, px: Sequence | np.ndarray) -> np.ndarray:
-        """Map ``(..., 2)`` pixel ``(column, row)`` back to world ``(x, y)``."""
-        return np.asarray(px, dtype=np.float64) / self.scaling + self.origin
-
-
 class HighwayAdapter:
     """The paper's highway scenario with mpcbuilder's observation and control types.
 
@@ -346,8 +91,10 @@ class HighwayAdapter:
 
     def __init__(self, config: HighwayConfig | None = None) -> None:
         self.config = config if config is not None else HighwayConfig()
+        # The registered gymnasium environment's class, built directly (no wrappers: the
+        # adapter reads ground truth and counts its own steps).
         self._env = TrafficAroundEgoEnv(
-            config=self.config.env_config(),
+            scenario=self.config,
             render_mode="rgb_array" if self.config.render else None,
         )
         self._episodes = 0

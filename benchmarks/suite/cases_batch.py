@@ -1,8 +1,6 @@
 """The ``batch`` case of the jit suite: B problems in one batched call against B calls.
 
-Kept in a module of its own; :mod:`benchmarks.jit_suite` registers :func:`case_batch`
-in its ``CASE_FUNCS`` (and ``CASES``). The suite's helpers are imported when the case
-runs, so that registering it there makes no import cycle.
+Registered with the other cases in :mod:`benchmarks.suite.registry`.
 """
 
 from __future__ import annotations
@@ -12,11 +10,15 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.suite.harness import Context, make_row
+from benchmarks.suite.settings import LIBRARY
+from benchmarks.suite.timing import time_interleaved
+
 #: Problems per batch and MPPI samples per problem.
 BATCH, SAMPLES = 64, 1024
 
 
-def case_batch(ctx: Any) -> None:
+def case_batch(ctx: Context) -> None:
     """B = 64 problems of the paper's OCP, K = 1024: one batched call against 64 calls.
 
     Every problem is :func:`benchmarks.problem.varied_problem` (the paper's OCP and scene
@@ -30,7 +32,6 @@ def case_batch(ctx: Any) -> None:
     ``per_problem_ms`` is the median divided by B; the batched row's ``speedup`` is
     sequential median ÷ batched median, and ``compilations`` must stay 1 each.
     """
-    from benchmarks.jit_suite import LIBRARY, _row, time_interleaved
     from benchmarks.problem import varied_problem
     from mpcbuilder import MPPI
     from mpcbuilder.solvers.batch import BatchSolver, stack
@@ -73,7 +74,7 @@ def case_batch(ctx: Any) -> None:
         info = {"trace_s": None, "lower_s": None, "compile_s": compile_s[name]}
         extra = {"speedup": speedup} if name == "batched" else {}
         ctx.rows.append(
-            _row(
+            make_row(
                 ctx.case,
                 {"B": b, "K": k, "calls": 1 if name == "batched" else b},
                 f"{LIBRARY} {name}",

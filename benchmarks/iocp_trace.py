@@ -1,0 +1,412 @@
+"""Why a lane-change request the feasibility check refuses ends assisted or rejected.
+
+Runs LVLM-MPCBuilder episodes (offline planner, the experiment's main condition) and
+follows every lane-change request that was infeasible when it was made, step by step:
+which constraint of the target OCP failed and by how much, the target lane's gap as the
+LaneChange primitive sees it (the assigner's leader and follower, predicted at constant
+speed), the same gap as the safe-lane-change metric measures it, the iOCP count, and how
+the request ended. Each ended request is then classified (first match wins):
+
+``assisted``
+    the iOCP brought the target OCP to feasibility and the switch happened;
+``superseded``
+    the planner's next command replaced the target before ``n_max`` iOCP steps;
+``other constraint``
+    the last violation was not a LaneChange gap (e.g. the surrounding-vehicle region);
+``gap not openable``
+    no ego acceleration profile within the input bounds puts the ego inside the gap's
+    window ``[x_rear + d, x_front - d]`` for a whole horizon starting within
+    ``n_max`` control steps (the others at constant speed: :func:`openable`);
+``check stricter than safety``
+    at rejection the metric's gaps (body overlap, bumper gap >= 5 m) were safe;
+``iOCP too weak``
+    the gap was openable, the metric did not call it safe, and ``n_max`` steps of the iOCP
+    did not open it.
+
+Run ``python -m benchmarks.iocp_trace --out results/iocp_trace`` (``--seeds``,
+``--n-max``, ``--workers``); it writes ``requests.jsonl`` (one record per request, with
+its per-step trace) and ``iocp_trace.md`` (the classification table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: The classes, in the order the classification tries them.
+CLASSES = (
+    "assisted",
+    "superseded",
+    "other constraint",
+    "gap not openable",
+    "check stricter than safety",
+    "iOCP too weak",
+)
+
+
+def openable(
+    gap_x: np.ndarray,
+    gap_v: np.ndarray,
+    active: np.ndarray,
+    v_ego: float,
+    d_safe: float,
+    t_max: float,
+    horizon: float,
+    a_bounds: tuple[float, float] = (-5.0, 5.0),
+    v_bounds: tuple[float, float] = (0.0, 40.0),
+    dt: float = 0.05,
+) -> bool:
+    """Whether some ego acceleration profile reaches the gap's window in time.
+
+    As in the LaneChange primitive, each active slot constrains the longitudinal distance
+    only, ``|x_ego(t) - (gap_x + gap_v t)| >= d_safe``, and the ego keeps its side of each
+    slot: a slot ahead at the request (``gap_x >= 0``) must stay ``d_safe`` ahead, one
+    behind ``d_safe`` behind. Profiles searched: a constant acceleration ``a`` in
+    ``a_bounds`` (0.5 m/s² steps) for a duration ``s`` (0.25 s steps), then constant
+    speed, the speed clipped to ``v_bounds``. Openable when, for some start
+    ``tau <= t_max``, one profile keeps the ego in the window over ``[tau, tau + horizon]``.
+    Positions are relative to the ego at the request (``x_ego(0) = 0``); the proxy is
+    generous (no steering, no other constraint), so "not openable" is a strong statement.
+    """
+    t = np.arange(0.0, t_max + horizon + 1e-9, dt)
+    others = gap_x[None, :] + gap_v[None, :] * t[:, None]  # (T, n_gap)
+    ahead = gap_x >= 0.0
+    width = int(round(horizon / dt)) + 1
+    starts = int(round(t_max / dt)) + 1
+    for a in np.arange(a_bounds[0], a_bounds[1] + 1e-9, 0.5):
+        for s in np.arange(0.0, t[-1] + 1e-9, 0.25):
+            acc = np.where(t < s, a, 0.0)
+            v = np.clip(v_ego + np.cumsum(acc) * dt, *v_bounds)
+            x = np.concatenate([[0.0], np.cumsum(v[:-1]) * dt])
+            rel = x[:, None] - others
+            ok = np.where(ahead[None, :], -rel >= d_safe, rel >= d_safe) | ~active[None, :]
+            good = ok.all(axis=1)
+            # a window of `width` consecutive good samples starting at or before t_max
+            run = np.convolve(good.astype(int), np.ones(width, int), mode="valid")
+            if (run[:starts] == width).any():
+                return True
+    return False
+
+
+@dataclasses.dataclass
+class Request:
+    """One infeasible lane-change request, followed until it ends."""
+
+    seed: int
+    step: int
+    command: str
+    origin: int
+    target: int
+    openable: bool | None = None
+    trace: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    outcome: str = ""
+    cls: str = ""
+
+    def record(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _lane_change_slots(builder: Any, task: Any, obs: Any) -> Any:
+    from mpcbuilder.primitives import LaneChange
+
+    lateral = builder.assigner.assign(task, obs).lateral
+    return lateral if isinstance(lateral, LaneChange) else None
+
+
+class Tracer:
+    """Follows infeasible lane-change requests by wrapping ``builder.step``.
+
+    The wrapper reads the builder's task and target *before* each step (what the step's
+    feasibility check is about) and the step's report after it; the rest of the episode
+    is untouched (instrumentation, not a different controller).
+    """
+
+    def __init__(self, builder: Any, seed: int, n_max: int, t_ctrl: float, horizon: float):
+        self.builder, self.seed, self.n_max = builder, seed, n_max
+        self.t_ctrl, self.horizon = t_ctrl, horizon
+        self.requests: list[Request] = []
+        self.open: Request | None = None
+        self.k = 0
+        inner = builder.step
+
+        def step(obs: Any, command: Any = None) -> Any:
+            task, asked = builder.task, builder.target
+            u, report = inner(obs, command)
+            self.observe(obs, task, asked, report)
+            self.k += 1
+            return u, report
+
+        builder.step = step
+
+    def observe(self, obs: Any, task: Any, asked: Any, report: Any) -> None:
+        from mpcbuilder.driving.envs.gaps import lane_gaps
+
+        switching = asked != task
+        status = report.status.value
+        if self.open is not None and (not switching or asked.lane != self.open.target):
+            self._close(self.open, "superseded", obs)
+        if self.open is None and switching and asked.is_lane_change and status != "feasible":
+            self.open = Request(self.seed, self.k, asked.command.value, task.lane, asked.lane)
+            slots = _lane_change_slots(self.builder, asked, obs)
+            if slots is not None:
+                self.open.openable = openable(
+                    np.asarray(slots.gap_x) - obs.ego[0],
+                    np.asarray(slots.gap_v),
+                    np.asarray(slots.gap_active, bool),
+                    float(obs.ego[3]),
+                    float(slots.d_safe_lc),
+                    t_max=self.n_max * self.t_ctrl,
+                    horizon=self.horizon,
+                )
+        if self.open is None:
+            return
+        v = report.violation
+        g = lane_gaps(obs, self.open.target)
+        own = lane_gaps(obs, obs.ego_lane)
+        self.open.trace.append(
+            {
+                "k": self.k,
+                "status": status,
+                "iocp_steps": int(report.iocp_steps),
+                "constraint": None if v is None else v.constraint,
+                "amount": None if v is None else round(float(v.amount), 3),
+                "front_gap": _finite(g.front_gap),
+                "rear_gap": _finite(g.rear_gap),
+                "v_ego": round(float(obs.ego[3]), 2),
+                "own_front_gap": _finite(own.front_gap),
+                "own_ttc": _finite(own.ttc_front),
+            }
+        )
+        if status == "feasible":
+            self._close(self.open, "assisted", obs)
+        elif status == "rejected":
+            self._close(self.open, "rejected", obs)
+
+    def _close(self, req: Request, outcome: str, obs: Any) -> None:
+        from mpcbuilder.driving.envs.gaps import lane_gaps
+
+        req.outcome = outcome
+        last = req.trace[-1] if req.trace else {}
+        constraint = last.get("constraint") or ""
+        if outcome in ("assisted", "superseded"):
+            req.cls = outcome
+        elif "gap[" not in constraint:
+            req.cls = "other constraint"
+        elif req.openable is False:
+            req.cls = "gap not openable"
+        elif lane_gaps(obs, req.target).is_safe():
+            req.cls = "check stricter than safety"
+        else:
+            req.cls = "iOCP too weak"
+        self.requests.append(req)
+        self.open = None
+
+
+def _finite(x: float) -> float | None:
+    return None if not math.isfinite(x) else round(float(x), 2)
+
+
+def trace_episode(
+    seed: int,
+    n_max: int = 50,
+    max_steps: int | None = None,
+    builder_options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run one main-condition LVLM-MPCBuilder episode and trace its infeasible requests.
+
+    ``builder_options`` go to :func:`~mpcbuilder.driving.envs.highway_setup.highway_builder`
+    (e.g. ``rho``, ``rho_growth``, ``include_target_cost``); the episode's metrics (those of
+    the experiment's JSONL rows) come with the trace.
+    """
+    from benchmarks.experiment.conditions import (
+        CONDITIONS,
+        episode_specs,
+        make_adapter,
+        make_loop_config,
+        make_planner,
+    )
+    from mpcbuilder.driving.envs.episode import run_episode
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
+    from mpcbuilder.driving.envs.metrics import jsonable, summarize
+
+    (spec,) = episode_specs([CONDITIONS["main"]], [seed], ("mpcbuilder",), max_steps=max_steps)
+    options = dict(builder_options or {})
+    builder = highway_builder(num_samples=spec.builder["num_samples"], n_max=n_max, **options)
+    adapter = make_adapter(spec)
+    composer = builder.composer
+    tracer = Tracer(builder, seed, n_max, adapter.dt, composer.horizon * composer.dt)
+    log = run_episode(adapter, make_planner(spec), builder, make_loop_config(spec), seed)
+    obs = adapter.observe(image=False)
+    metrics = summarize(log, obs.lane_centers, adapter.n_steps)
+    return {
+        "seed": seed,
+        "options": {"n_max": n_max, **options},
+        "stats": log.builder_stats,
+        "metrics": jsonable(metrics),
+        "requests": [r.record() for r in tracer.requests],
+    }
+
+
+def table(episodes: Sequence[dict[str, Any]]) -> str:
+    """The classification table (markdown) of the traced episodes."""
+    requests = [r for e in episodes for r in e["requests"]]
+    counts = collections.Counter(r["cls"] for r in requests)
+    stats = collections.Counter()
+    for e in episodes:
+        stats.update({k: v for k, v in e["stats"].items() if isinstance(v, int)})
+    lines = [
+        f"{len(episodes)} episodes (seeds {min(e['seed'] for e in episodes)}–"
+        f"{max(e['seed'] for e in episodes)}); the builder counted "
+        f"{stats['lane_change_requests']} lane-change requests, {stats['assisted']} assisted, "
+        f"{stats['rejected']} rejected; {len(requests)} were infeasible when made.",
+        "",
+        "| how it ended | requests | openable (proxy) | mean iOCP steps "
+        "| last violation (median) |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for cls in CLASSES:
+        rs = [r for r in requests if r["cls"] == cls]
+        if not rs:
+            continue
+        steps = [max((t["iocp_steps"] for t in r["trace"]), default=0) for r in rs]
+        amounts = [r["trace"][-1]["amount"] for r in rs if r["trace"] and r["trace"][-1]["amount"]]
+        n_open = sum(1 for r in rs if r["openable"])
+        lines.append(
+            f"| {cls} | {counts[cls]} | {n_open}/{len(rs)} | {np.mean(steps):.1f} | "
+            f"{np.median(amounts) if amounts else float('nan'):.2f} m |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _load(path: Path) -> list[dict[str, Any]]:
+    with open(path / "requests.jsonl") as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def _summary(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    from benchmarks.experiment.stats import wilson
+
+    m = [e["metrics"] for e in episodes]
+    executed = sum(x["lane_changes_executed"] for x in m)
+    safe = sum(x["safe_lane_changes"] for x in m)
+    iocp_gaps = [
+        t["own_front_gap"]
+        for e in episodes
+        for r in e["requests"]
+        for t in r["trace"]
+        if t["status"] == "assisted" and t["own_front_gap"] is not None
+    ]
+    return {
+        "assisted": sum(x["assisted"] for x in m),
+        "rejected": sum(x["rejected"] for x in m),
+        "collisions": sum(bool(x["collision"]) for x in m),
+        "safe_lc": (safe, executed, wilson(safe, executed)),
+        "min_front_gap": min(
+            (x["min_front_gap_m"] for x in m if x["min_front_gap_m"]), default=None
+        ),
+        "min_ttc": min((x["min_ttc_s"] for x in m if x["min_ttc_s"]), default=None),
+        "min_gap_iocp": min(iocp_gaps, default=None),
+    }
+
+
+def compare(base: Sequence[dict[str, Any]], other: Sequence[dict[str, Any]]) -> str:
+    """Markdown: ``other`` against ``base`` on the same seeds, with paired intervals."""
+    from benchmarks.experiment.stats import bootstrap_ci
+
+    a = {e["seed"]: e for e in base}
+    b = {e["seed"]: e for e in other}
+    seeds = sorted(set(a) & set(b))
+    sa, sb = _summary([a[s] for s in seeds]), _summary([b[s] for s in seeds])
+    diff = [
+        b[s]["metrics"]["travel_distance_m"] - a[s]["metrics"]["travel_distance_m"] for s in seeds
+    ]
+    d = bootstrap_ci(diff)
+
+    def opts(e: dict[str, Any]) -> str:
+        return ", ".join(f"{k}={v}" for k, v in e["options"].items()) or "defaults"
+
+    def lc(x):
+        k, n, w = x
+        return f"{k}/{n} ({100 * w[0]:.1f} %, CI {100 * w[1]:.1f}–{100 * w[2]:.1f})"
+
+    def num(x):
+        return "–" if x is None else f"{x:.2f}"
+
+    lines = [
+        f"{len(seeds)} paired seeds. base: {opts(base[0])}; other: {opts(other[0])}.",
+        "",
+        "| | base | other |",
+        "|---|---:|---:|",
+        f"| assisted | {sa['assisted']} | {sb['assisted']} |",
+        f"| rejected | {sa['rejected']} | {sb['rejected']} |",
+        f"| collisions | {sa['collisions']} | {sb['collisions']} |",
+        f"| safe lane changes | {lc(sa['safe_lc'])} | {lc(sb['safe_lc'])} |",
+        f"| min own-lane bumper gap [m] | {num(sa['min_front_gap'])} "
+        f"| {num(sb['min_front_gap'])} |",
+        f"| ... during iOCP steps [m] | {num(sa['min_gap_iocp'])} | {num(sb['min_gap_iocp'])} |",
+        f"| min TTC [s] | {num(sa['min_ttc'])} | {num(sb['min_ttc'])} |",
+        "",
+        f"Travel distance, other − base, paired over seeds: {d[0]:+.1f} m "
+        f"(bootstrap 95 % CI {d[1]:+.1f} to {d[2]:+.1f}).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    from benchmarks.experiment.seeds import SEEDS
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, nargs="*", default=list(SEEDS))
+    ap.add_argument("--n-max", type=int, default=50)
+    ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--rho", type=float, nargs=2, default=None, metavar=("RHO_G", "RHO_H"))
+    ap.add_argument(
+        "--rho-growth", type=float, default=None, help="ρ multiplied by this per iOCP step"
+    )
+    ap.add_argument("--include-target-cost", action="store_true", help="add J_B (the prose's)")
+    ap.add_argument("--out", type=Path, default=Path("results/iocp_trace"))
+    ap.add_argument(
+        "--compare", type=Path, nargs=2, metavar=("BASE", "OTHER"), help="compare two runs' folders"
+    )
+    args = ap.parse_args(argv)
+    if args.compare:
+        print(compare(_load(args.compare[0]), _load(args.compare[1])))
+        return
+    args.out.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    options: dict[str, Any] = {}
+    if args.rho is not None:
+        options["rho"] = tuple(args.rho)
+    if args.rho_growth is not None:
+        options["rho_growth"] = args.rho_growth
+    if args.include_target_cost:
+        options["include_target_cost"] = True
+    jobs = [(s, args.n_max, args.max_steps, options) for s in args.seeds]
+    if args.workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            episodes = list(tqdm(pool.starmap(trace_episode, jobs), total=len(jobs)))
+    else:
+        episodes = [trace_episode(*j) for j in tqdm(jobs, desc="episodes")]
+    with open(args.out / "requests.jsonl", "w") as f:
+        for e in episodes:
+            f.write(json.dumps(e) + "\n")
+    md = table(episodes)
+    (args.out / "iocp_trace.md").write_text(md)
+    print(md)
+    print(f"wrote {args.out / 'requests.jsonl'} and {args.out / 'iocp_trace.md'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+site_name: mpcbuilder
+site_description: MPC primitives that form an algebra, in JAX
+repo_url: https://github.com/mpcbuilder/mpcbuilder
+docs_dir: docs
+strict: true
+
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.arithmatex
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            extensions:
+              - docs/hooks/griffe_examples.py:ExampleSections
+            docstring_style: google
+            docstring_options:
+              # The house writes `a, b: ...` for two parameters that share a description.
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_source: false
+            members_order: source
+            show_root_heading: true
+            show_submodules: false
+            filters: ["!^_"]
+            merge_init_into_class: true
+
+exclude_docs: |
+  hooks/
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Tutorials:
+      - Write your own primitive: tutorials/primitive.md
+      - Compose and solve an OCP: tutorials/ocp.md
+      - Feasibility, the iOCP, the switcher: tutorials/switching.md
+      - Batches and iterations: tutorials/batches.md
+      - The highway loop: tutorials/highway.md
+      - Planners: tutorials/planners.md
+      - The benchmark suite: tutorials/benchmarks.md
+  - The paper, mapped to the code: paper.md
+  - Measurements:
+      - Benchmarks: benchmarks.md
+      - The paper's experiment: experiment.md
+      - The local language model: local_llm.md
+      - A warm second start: compile_cache.md
+  - Design notes:
+      - What made the step fast on XLA:CPU: design/xla-cpu.md
+  - API reference:
+      - mpcbuilder: api/mpcbuilder.md
+      - mpcbuilder.primitives: api/mpcbuilder.primitives.md
+      - mpcbuilder.solvers: api/mpcbuilder.solvers.md
+      - mpcbuilder.runtime: api/mpcbuilder.runtime.md
+      - mpcbuilder.testing: api/mpcbuilder.testing.md
+      - mpcbuilder.driving: api/mpcbuilder.driving.md
+      - mpcbuilder.driving.envs: api/mpcbuilder.driving.envs.md
+      - planner: api/planner.md
