@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import enum
 import functools
+import math
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
@@ -96,6 +97,7 @@ def switched_step(
     x0: Mapping[str, Any],
     *,
     readout: Readout | None = None,
+    include_target_cost: bool = False,
 ) -> SwitchedStep:
     """Feasibility check of ``target``, Algorithm 2, and the chosen solve (pure).
 
@@ -104,15 +106,20 @@ def switched_step(
         result has ``u``, ``trajectory`` and ``cost`` (e.g. :func:`mppi_step`).
       params: the solver's parameters.
       prev, target: ``O_prev`` and ``O_task``, both built from the current observation.
-      rho: ``(rho_g, rho_h)`` of the iOCP.
+      rho: ``(rho_g, rho_h)`` of the iOCP, or ``(rho_g, rho_h, growth)``: then the iOCP
+        solved at count ``n_iocp`` uses ``(rho_g, rho_h) * growth ** n_iocp`` (a penalty
+        that grows over the ``n_max`` steps; the length is structure, the numbers traced).
       solver_state: carries the previous optimal inputs used by the feasibility check.
       n_iocp, n_max: consecutive iOCP count and its limit.
       x0: measured state.
       readout: maps the solved OCP's predicted states to ``path`` (for the iOCP, the
         states of its ``O_prev`` copy, :func:`prev_view`); its output must have one
         structure for all three OCPs. None: ``path`` is None.
+      include_target_cost: the iOCP adds ``J_B`` (see :func:`~mpcbuilder.iocp.iocp`).
     """
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
+    if rho.shape[0] == 3:  # a growing penalty: rho_k = rho * growth ** n_iocp
+        rho = rho[:2] * rho[2] ** n_iocp.astype(rho.dtype)
     mode, n_next = switch(feas.feasible, n_iocp, n_max)
     # The branches rebuild their numbers from one vector: a branch's closed-over arrays
     # are operands of XLA's conditional, each materialised on its own (see _pytree.one_vector).
@@ -120,7 +127,10 @@ def switched_step(
     numbers, unravel = one_vector((params, prev, target, rho, x0))
     candidates = (
         (lambda prev, target, rho: target, _identity),
-        (lambda prev, target, rho: iocp(prev, target, rho[0], rho[1]), prev_view),
+        (
+            lambda prev, target, rho: iocp(prev, target, rho[0], rho[1], include_target_cost),
+            prev_view,
+        ),
         (lambda prev, target, rho: prev, _identity),
     )
 
@@ -207,12 +217,22 @@ _SHARED: dict[tuple[Any, bool, Any], StructureCache] = {}
 
 
 def _step_cache(
-    solve: SolverStep, direct: bool, readout: Readout | None, size: int, shared: bool
+    solve: SolverStep,
+    direct: bool,
+    readout: Readout | None,
+    size: int,
+    shared: bool,
+    include_target_cost: bool = False,
 ) -> StructureCache:
-    key = (solve, direct, readout)
+    key = (solve, direct, readout, include_target_cost)
     if shared and key in _SHARED:
         return _SHARED[key]
-    fn = functools.partial(direct_step if direct else switched_step, solve, readout=readout)
+    if direct:
+        fn = functools.partial(direct_step, solve, readout=readout)
+    else:
+        fn = functools.partial(
+            switched_step, solve, readout=readout, include_target_cost=include_target_cost
+        )
     cache = StructureCache(fn, maxsize=size, name="switcher_step")
     if shared:
         _SHARED[key] = cache
@@ -238,6 +258,11 @@ class Switcher:
         ``predict=True``) when ``readout`` is given.
       n_max: iOCP steps before a switch is rejected (paper: 50); 0 rejects at once.
       rho: ``(rho_g, rho_h)`` of the iOCP penalty.
+      rho_growth: None (default, the paper's constant ρ) or a factor: the ``n``-th
+        consecutive iOCP step of a switch (from 0) uses ``rho * rho_growth ** n``, so the
+        pull towards the target's feasible set strengthens while the switch is pending.
+      include_target_cost: the iOCP also minimises ``J_B`` (the paper's prose; Algorithm 1
+        has only ``J_A``); see :func:`~mpcbuilder.iocp.iocp`.
       readout: maps the solved OCP's predicted states to ``result.path`` (for the iOCP,
         its copy of ``O_prev``'s states, under ``O_prev``'s names); it must give one
         structure for all three OCPs. None (default): no path.
@@ -287,6 +312,8 @@ class Switcher:
         direct: bool = False,
         cache_size: int = 32,
         share_cache: bool = False,
+        rho_growth: float | None = None,
+        include_target_cost: bool = False,
     ):
         if readout is not None and getattr(solver.params, "predict", True) is False:
             raise ValueError("a readout needs the solver's predicted trajectory: predict=True")
@@ -295,10 +322,24 @@ class Switcher:
         self.solver = solver
         self.n_max = int(n_max)
         self.rho = np.asarray(rho, np.float32)
+        if self.rho.shape != (2,) or not np.isfinite(self.rho).all() or (self.rho < 0).any():
+            raise ValueError(f"rho must be two finite numbers >= 0, got {rho!r}")
+        if rho_growth is not None and not (math.isfinite(rho_growth) and rho_growth > 0):
+            raise ValueError(f"rho_growth must be a finite number > 0, got {rho_growth!r}")
+        self.rho_growth = None if rho_growth is None else float(rho_growth)
+        self.include_target_cost = bool(include_target_cost)
         self.readout = readout
         self.direct = bool(direct)
         pure = type(solver).pure_step
-        self._step = _step_cache(pure, self.direct, readout, cache_size, share_cache)
+        self._step = _step_cache(
+            pure, self.direct, readout, cache_size, share_cache, self.include_target_cost
+        )
+        # what the compiled step gets: (rho_g, rho_h) or (rho_g, rho_h, growth)
+        self._rho = (
+            self.rho
+            if self.rho_growth is None
+            else np.append(self.rho, np.float32(self.rho_growth)).astype(np.float32)
+        )
 
     @property
     def compilations(self) -> int:
@@ -344,7 +385,7 @@ class Switcher:
             out = self._step(params, target, state.solver, x0)
         else:
             n, n_max = np.int32(state.n_iocp), np.int32(self.n_max)
-            out = self._step(params, prev, target, self.rho, state.solver, n, n_max, x0)
+            out = self._step(params, prev, target, self._rho, state.solver, n, n_max, x0)
         u = np.asarray(out.u)  # the one host transfer that must wait for the solve
         mode = Mode(int(out.mode))
         feasible = bool(out.feasibility.feasible)

@@ -350,3 +350,41 @@ def test_readout_sees_prev_names_in_the_iocp_and_direct_mode_never_assists():
     assert res.violation.constraint == "v_max"
     with pytest.raises(ValueError, match="predict"):
         Switcher(MPPI(num_samples=64, predict=False), readout=lambda s: s["p"])
+
+
+def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
+    """(rho_g, rho_h, growth) at count n solves the iOCP of rho * growth**n, exactly."""
+    from mpcbuilder.switcher import switched_step
+
+    sw = cart_switcher()
+    state = sw.init(cart())
+    prev, target = cart(), cart(v_max=-1.0)  # infeasible: the iOCP runs
+    x0 = {k: np.float32(v) for k, v in X0.items()}
+
+    def solve(rho, n):
+        out = switched_step(
+            MPPI.pure_step, sw.solver.params, prev, target, np.float32(rho), state.solver,
+            np.int32(n), np.int32(50), x0,
+        )  # fmt: skip
+        assert int(out.mode) == Mode.IOCP
+        return float(out.cost), np.asarray(out.u)
+
+    grown = solve([2.0, 2.0, 2.0], 4)  # 2 * 2**4 = 32
+    assert grown == solve([32.0, 32.0], 4)
+    assert grown != solve([2.0, 2.0], 4)  # the growth changes the problem
+    assert solve([2.0, 2.0, 2.0], 0) == solve([2.0, 2.0], 0)  # growth**0 = 1
+
+
+def test_switcher_options_of_the_iocp_are_checked_and_compile_apart():
+    with pytest.raises(ValueError, match="rho_growth"):
+        cart_switcher(rho_growth=0.0)
+    with pytest.raises(ValueError, match="rho must be"):
+        cart_switcher(rho=(1.0, -1.0))
+    plain, with_jb = cart_switcher(), cart_switcher(include_target_cost=True)
+    outs = []
+    for sw in (plain, with_jb):
+        state = sw.init(cart())
+        res, _ = sw.step(cart(), cart(goal=-2.0, v_max=-1.0), state, X0)
+        assert res.mode is Mode.IOCP
+        outs.append(float(res.cost))
+    assert outs[0] != outs[1]  # J_B is in the second iOCP's cost

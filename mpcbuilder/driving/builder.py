@@ -103,6 +103,9 @@ class MPCBuilder:
       n_max: iOCP step limit before rejection (paper: 50). 0 disables the iOCP: an
         infeasible switch is rejected at once (the paper's "without iOCP" ablation).
       rho: ``(rho_g, rho_h)`` of the iOCP penalty.
+      rho_growth: None (the paper's constant ρ) or the factor by which ρ grows per
+        consecutive iOCP step (:class:`~mpcbuilder.switcher.Switcher`).
+      include_target_cost: the iOCP also minimises the target's cost ``J_B``.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -123,6 +126,8 @@ class MPCBuilder:
         use_switcher: bool = True,
         cache_size: int = 32,
         share_cache: bool = True,
+        rho_growth: float | None = None,
+        include_target_cost: bool = False,
     ):
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
@@ -141,6 +146,8 @@ class MPCBuilder:
             direct=not use_switcher,
             cache_size=cache_size,
             share_cache=share_cache,
+            rho_growth=rho_growth,
+            include_target_cost=include_target_cost,
         )
         self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()

@@ -62,6 +62,8 @@ def highway_builder(
     use_switcher: bool = True,
     n_max: int = 50,
     rho: tuple[float, float] = (3.0, 3.0),
+    rho_growth: float | None = None,
+    include_target_cost: bool = False,
     n_slots: int = 6,
     **assigner_options: float,
 ) -> MPCBuilder:
@@ -75,6 +77,7 @@ def highway_builder(
       use_switcher: False gives the LVLM2MPC baseline (direct solve).
       n_max: iOCP step limit (0: reject at once, the no-iOCP ablation).
       rho: iOCP penalty coefficients.
+      rho_growth, include_target_cost: the iOCP's options (see :class:`MPCBuilder`).
       n_slots: surrounding-vehicle slots.
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
     """
@@ -92,5 +95,7 @@ def highway_builder(
         composer=Composer(u_min=U_MIN, u_max=U_MAX),
         n_max=n_max,
         rho=rho,
+        rho_growth=rho_growth,
+        include_target_cost=include_target_cost,
         use_switcher=use_switcher,
     )

@@ -1,0 +1,63 @@
+"""The iOCP trace's reachability proxy, its table and its paired comparison, by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from benchmarks.iocp_trace import compare, openable, table
+
+ON = np.array([True])
+
+
+def test_a_follower_5_m_too_close_at_the_same_speed_is_openable_by_accelerating():
+    # rear car 5 m behind (centres), same 20 m/s, d_safe = 10: the ego needs 5 m more.
+    # At 5 m/s² the lead over it grows by 0.5·5·t², 5 m at t = 1.41 s < t_max = 2.5 s,
+    # and keeps growing afterwards (the ego is then faster).
+    assert openable(np.array([-5.0]), np.array([20.0]), ON, 20.0, 10.0, 2.5, 1.0)
+
+
+def test_a_window_narrower_than_two_safety_distances_is_not_openable():
+    # leader 5 m ahead and follower 5 m behind, both at the ego's speed: the window
+    # [x_r + 10, x_f - 10] = [5, -5] is empty whatever the ego does.
+    gap_x, gap_v = np.array([5.0, -5.0]), np.array([20.0, 20.0])
+    assert not openable(gap_x, gap_v, np.array([True, True]), 20.0, 10.0, 2.5, 1.0)
+    # the same leader alone is openable: brake 5 m back (0.5·5·t² = 5 at 1.41 s)
+    assert openable(gap_x, gap_v, np.array([True, False]), 20.0, 10.0, 2.5, 1.0)
+
+
+def test_too_little_time_to_open_the_gap():
+    # 5 m to make up at most 5 m/s²: by t_max = 0.5 s only 0.5·5·0.25 = 0.625 m.
+    assert not openable(np.array([-5.0]), np.array([20.0]), ON, 20.0, 10.0, 0.5, 1.0)
+
+
+def _episode(seed, distance, assisted, rejected, cls):
+    trace = [{"status": "assisted", "iocp_steps": 50, "amount": 0.5, "own_front_gap": 12.0}]
+    return {
+        "seed": seed,
+        "options": {"n_max": 50},
+        "stats": {"lane_change_requests": 3, "assisted": assisted, "rejected": rejected},
+        "metrics": {
+            "travel_distance_m": distance,
+            "assisted": assisted,
+            "rejected": rejected,
+            "collision": False,
+            "lane_changes_executed": 2,
+            "safe_lane_changes": 2,
+            "min_front_gap_m": 8.0,
+            "min_ttc_s": 3.0,
+        },
+        "requests": [{"cls": cls, "openable": True, "trace": trace}],
+    }
+
+
+def test_table_counts_the_classes_and_compare_pairs_the_seeds():
+    base = [_episode(1, 900.0, 0, 1, "iOCP too weak"), _episode(2, 880.0, 1, 0, "assisted")]
+    other = [_episode(2, 890.0, 1, 0, "assisted"), _episode(1, 920.0, 1, 0, "assisted")]
+    md = table(base)
+    assert "6 lane-change requests, 1 assisted, 1 rejected; 2 were infeasible" in md
+    assert "| iOCP too weak | 1 | 1/1 | 50.0 | 0.50 m |" in md
+    out = compare(base, other)
+    assert "| assisted | 1 | 2 |" in out and "| rejected | 1 | 0 |" in out
+    # paired differences: seed 1 +20 m, seed 2 +10 m -> mean +15 m
+    assert "+15.0 m" in out
+    assert "| safe lane changes | 4/4 (100.0 %" in out
