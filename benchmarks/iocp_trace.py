@@ -31,7 +31,6 @@ its per-step trace) and ``iocp_trace.md`` (the classification table).
 from __future__ import annotations
 
 import argparse
-import collections
 import dataclasses
 import json
 import math
@@ -41,15 +40,7 @@ from typing import Any
 
 import numpy as np
 
-#: The classes, in the order the classification tries them.
-CLASSES = (
-    "assisted",
-    "superseded",
-    "other constraint",
-    "gap not openable",
-    "check stricter than safety",
-    "iOCP too weak",
-)
+from benchmarks.iocp_report import compare, load, table
 
 
 def openable(
@@ -226,13 +217,8 @@ def trace_episode(
     (e.g. ``rho``, ``rho_growth``, ``include_target_cost``); the episode's metrics (those of
     the experiment's JSONL rows) come with the trace.
     """
-    from benchmarks.experiment.conditions import (
-        CONDITIONS,
-        episode_specs,
-        make_adapter,
-        make_loop_config,
-        make_planner,
-    )
+    from benchmarks.experiment.conditions import CONDITIONS, episode_specs
+    from benchmarks.experiment.factories import make_adapter, make_loop_config, make_planner
     from mpcbuilder.driving.envs.episode import run_episode
     from mpcbuilder.driving.envs.highway_setup import highway_builder
     from mpcbuilder.driving.envs.metrics import jsonable, summarize
@@ -255,111 +241,6 @@ def trace_episode(
     }
 
 
-def table(episodes: Sequence[dict[str, Any]]) -> str:
-    """The classification table (markdown) of the traced episodes."""
-    requests = [r for e in episodes for r in e["requests"]]
-    counts = collections.Counter(r["cls"] for r in requests)
-    stats = collections.Counter()
-    for e in episodes:
-        stats.update({k: v for k, v in e["stats"].items() if isinstance(v, int)})
-    lines = [
-        f"{len(episodes)} episodes (seeds {min(e['seed'] for e in episodes)}–"
-        f"{max(e['seed'] for e in episodes)}); the builder counted "
-        f"{stats['lane_change_requests']} lane-change requests, {stats['assisted']} assisted, "
-        f"{stats['rejected']} rejected; {len(requests)} were infeasible when made.",
-        "",
-        "| how it ended | requests | openable (proxy) | mean iOCP steps "
-        "| last violation (median) |",
-        "|---|---:|---:|---:|---:|",
-    ]
-    for cls in CLASSES:
-        rs = [r for r in requests if r["cls"] == cls]
-        if not rs:
-            continue
-        steps = [max((t["iocp_steps"] for t in r["trace"]), default=0) for r in rs]
-        amounts = [r["trace"][-1]["amount"] for r in rs if r["trace"] and r["trace"][-1]["amount"]]
-        n_open = sum(1 for r in rs if r["openable"])
-        lines.append(
-            f"| {cls} | {counts[cls]} | {n_open}/{len(rs)} | {np.mean(steps):.1f} | "
-            f"{np.median(amounts) if amounts else float('nan'):.2f} m |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def _load(path: Path) -> list[dict[str, Any]]:
-    with open(path / "requests.jsonl") as f:
-        return [json.loads(line) for line in f if line.strip()]
-
-
-def _summary(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    from benchmarks.experiment.stats import wilson
-
-    m = [e["metrics"] for e in episodes]
-    executed = sum(x["lane_changes_executed"] for x in m)
-    safe = sum(x["safe_lane_changes"] for x in m)
-    iocp_gaps = [
-        t["own_front_gap"]
-        for e in episodes
-        for r in e["requests"]
-        for t in r["trace"]
-        if t["status"] == "assisted" and t["own_front_gap"] is not None
-    ]
-    return {
-        "assisted": sum(x["assisted"] for x in m),
-        "rejected": sum(x["rejected"] for x in m),
-        "collisions": sum(bool(x["collision"]) for x in m),
-        "safe_lc": (safe, executed, wilson(safe, executed)),
-        "min_front_gap": min(
-            (x["min_front_gap_m"] for x in m if x["min_front_gap_m"]), default=None
-        ),
-        "min_ttc": min((x["min_ttc_s"] for x in m if x["min_ttc_s"]), default=None),
-        "min_gap_iocp": min(iocp_gaps, default=None),
-    }
-
-
-def compare(base: Sequence[dict[str, Any]], other: Sequence[dict[str, Any]]) -> str:
-    """Markdown: ``other`` against ``base`` on the same seeds, with paired intervals."""
-    from benchmarks.experiment.stats import bootstrap_ci
-
-    a = {e["seed"]: e for e in base}
-    b = {e["seed"]: e for e in other}
-    seeds = sorted(set(a) & set(b))
-    sa, sb = _summary([a[s] for s in seeds]), _summary([b[s] for s in seeds])
-    diff = [
-        b[s]["metrics"]["travel_distance_m"] - a[s]["metrics"]["travel_distance_m"] for s in seeds
-    ]
-    d = bootstrap_ci(diff)
-
-    def opts(e: dict[str, Any]) -> str:
-        return ", ".join(f"{k}={v}" for k, v in e["options"].items()) or "defaults"
-
-    def lc(x):
-        k, n, w = x
-        return f"{k}/{n} ({100 * w[0]:.1f} %, CI {100 * w[1]:.1f}–{100 * w[2]:.1f})"
-
-    def num(x):
-        return "–" if x is None else f"{x:.2f}"
-
-    lines = [
-        f"{len(seeds)} paired seeds. base: {opts(base[0])}; other: {opts(other[0])}.",
-        "",
-        "| | base | other |",
-        "|---|---:|---:|",
-        f"| assisted | {sa['assisted']} | {sb['assisted']} |",
-        f"| rejected | {sa['rejected']} | {sb['rejected']} |",
-        f"| collisions | {sa['collisions']} | {sb['collisions']} |",
-        f"| safe lane changes | {lc(sa['safe_lc'])} | {lc(sb['safe_lc'])} |",
-        f"| min own-lane bumper gap [m] | {num(sa['min_front_gap'])} "
-        f"| {num(sb['min_front_gap'])} |",
-        f"| ... during iOCP steps [m] | {num(sa['min_gap_iocp'])} | {num(sb['min_gap_iocp'])} |",
-        f"| min TTC [s] | {num(sa['min_ttc'])} | {num(sb['min_ttc'])} |",
-        "",
-        f"Travel distance, other − base, paired over seeds: {d[0]:+.1f} m "
-        f"(bootstrap 95 % CI {d[1]:+.1f} to {d[2]:+.1f}).",
-    ]
-    return "\n".join(lines) + "\n"
-
-
 def main(argv: Sequence[str] | None = None) -> None:
     from benchmarks.experiment.seeds import SEEDS
 
@@ -373,13 +254,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--rho-growth", type=float, default=None, help="ρ multiplied by this per iOCP step"
     )
     ap.add_argument("--include-target-cost", action="store_true", help="add J_B (the prose's)")
+    ap.add_argument("--iocp-margin", type=float, default=None, help="penalise g_B + margin")
     ap.add_argument("--out", type=Path, default=Path("results/iocp_trace"))
     ap.add_argument(
         "--compare", type=Path, nargs=2, metavar=("BASE", "OTHER"), help="compare two runs' folders"
     )
     args = ap.parse_args(argv)
     if args.compare:
-        print(compare(_load(args.compare[0]), _load(args.compare[1])))
+        print(compare(load(args.compare[0]), load(args.compare[1])))
         return
     args.out.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm
@@ -391,6 +273,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         options["rho_growth"] = args.rho_growth
     if args.include_target_cost:
         options["include_target_cost"] = True
+    if args.iocp_margin is not None:
+        options["iocp_margin"] = args.iocp_margin
     jobs = [(s, args.n_max, args.max_steps, options) for s in args.seeds]
     if args.workers > 1:
         import multiprocessing as mp

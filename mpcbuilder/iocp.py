@@ -42,6 +42,7 @@ class Intermediate(Primitive):
       rho_g, rho_h: penalty coefficients on the target's inequality / equality
         constraints, default 3 and 3 (see :func:`iocp`).
       include_target_cost: also add ``J_B`` (static), default False.
+      margin_g: None (Algorithm 1) or a margin: the penalty is on ``max(0, g_B + margin)``.
     """
 
     prev: Primitive
@@ -49,10 +50,13 @@ class Intermediate(Primitive):
     rho_g: Array = 3.0
     rho_h: Array = 3.0
     include_target_cost: bool = static(False)
+    margin_g: Array | None = None
     name: str = static("iocp")
 
     def __post_init__(self) -> None:
         convert_fields(self, ("rho_g", "rho_h"))
+        if self.margin_g is not None:
+            convert_fields(self, ("margin_g",))
 
     @property
     def input_names(self):  # type: ignore[override]
@@ -106,6 +110,8 @@ class Intermediate(Primitive):
         total = jnp.zeros((), DTYPE)
         for g, h in self.target.constraint_groups(s_b):
             if g.size:
+                if self.margin_g is not None:  # aim inside the feasible set
+                    g = g + self.margin_g
                 total = total + self.rho_g * jnp.sum(jnp.maximum(g, 0.0) ** 2)
             if h.size:
                 total = total + self.rho_h * jnp.sum(h * h)
@@ -136,6 +142,7 @@ def iocp(
     rho_g: float | Array = 3.0,
     rho_h: float | Array = 3.0,
     include_target_cost: bool = False,
+    margin_g: float | Array | None = None,
 ) -> OCP:
     """Build ``iOCP(O_prev, O_target)`` (Algorithm 1).
 
@@ -152,6 +159,9 @@ def iocp(
         (False) is Algorithm 1: for a lane change the lateral costs of LK and LC have their
         minimum between the two lanes, so ``J_A + J_B`` would make the car straddle the
         lane line while the target's gap is still closed.
+      margin_g: None (Algorithm 1) or a margin in the constraints' units: the penalty is
+        on ``max(0, g_B + margin)``, so the iOCP aims that far inside the target's feasible
+        set instead of at its boundary, where the quadratic penalty's pull vanishes.
 
     Returns:
       An :class:`OCP` with ``prev``'s horizon, Δτ and input bounds. Its initial state is
@@ -162,5 +172,5 @@ def iocp(
     """
     if prev.horizon != target.horizon:
         raise ValueError(f"horizons differ: {prev.horizon} vs {target.horizon}")
-    model = Intermediate(prev.model, target.model, rho_g, rho_h, include_target_cost)
+    model = Intermediate(prev.model, target.model, rho_g, rho_h, include_target_cost, margin_g)
     return OCP(model, u_min=prev.u_min, u_max=prev.u_max, dt=prev.dt, horizon=prev.horizon)

@@ -90,7 +90,7 @@ def switched_step(
     params: Any,
     prev: OCP,
     target: OCP,
-    rho: Array,
+    rho: Array | Mapping[str, Array],
     solver_state: Any,
     n_iocp: Array,
     n_max: Array,
@@ -106,9 +106,11 @@ def switched_step(
         result has ``u``, ``trajectory`` and ``cost`` (e.g. :func:`mppi_step`).
       params: the solver's parameters.
       prev, target: ``O_prev`` and ``O_task``, both built from the current observation.
-      rho: ``(rho_g, rho_h)`` of the iOCP, or ``(rho_g, rho_h, growth)``: then the iOCP
-        solved at count ``n_iocp`` uses ``(rho_g, rho_h) * growth ** n_iocp`` (a penalty
-        that grows over the ``n_max`` steps; the length is structure, the numbers traced).
+      rho: ``(rho_g, rho_h)`` of the iOCP, or a mapping with ``"rho"`` (that pair) and
+        optionally ``"growth"`` (the iOCP solved at count ``n_iocp`` uses
+        ``rho * growth ** n_iocp``) and ``"margin"`` (the iOCP penalises
+        ``max(0, g_B + margin)``: it aims that far inside the target's feasible set).
+        Which keys are present is structure; their numbers are traced.
       solver_state: carries the previous optimal inputs used by the feasibility check.
       n_iocp, n_max: consecutive iOCP count and its limit.
       x0: measured state.
@@ -118,20 +120,25 @@ def switched_step(
       include_target_cost: the iOCP adds ``J_B`` (see :func:`~mpcbuilder.iocp.iocp`).
     """
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
-    if rho.shape[0] == 3:  # a growing penalty: rho_k = rho * growth ** n_iocp
-        rho = rho[:2] * rho[2] ** n_iocp.astype(rho.dtype)
+    weights = dict(rho) if isinstance(rho, Mapping) else {"rho": rho}
+    rho = weights["rho"]
+    if "growth" in weights:  # a growing penalty: rho_k = rho * growth ** n_iocp
+        rho = rho * weights["growth"] ** n_iocp.astype(rho.dtype)
+    margin = weights.get("margin")
     mode, n_next = switch(feas.feasible, n_iocp, n_max)
     # The branches rebuild their numbers from one vector: a branch's closed-over arrays
     # are operands of XLA's conditional, each materialised on its own (see _pytree.one_vector).
     # The iOCP is built inside its branch, from the same numbers as the other two.
-    numbers, unravel = one_vector((params, prev, target, rho, x0))
+    numbers, unravel = one_vector((params, prev, target, (rho, margin), x0))
     candidates = (
-        (lambda prev, target, rho: target, _identity),
+        (lambda prev, target, w: target, _identity),
         (
-            lambda prev, target, rho: iocp(prev, target, rho[0], rho[1], include_target_cost),
+            lambda prev, target, w: iocp(
+                prev, target, w[0][0], w[0][1], include_target_cost, margin_g=w[1]
+            ),
             prev_view,
         ),
-        (lambda prev, target, rho: prev, _identity),
+        (lambda prev, target, w: prev, _identity),
     )
 
     def branch(make_ocp, view):
@@ -261,6 +268,10 @@ class Switcher:
       rho_growth: None (default, the paper's constant ρ) or a factor: the ``n``-th
         consecutive iOCP step of a switch (from 0) uses ``rho * rho_growth ** n``, so the
         pull towards the target's feasible set strengthens while the switch is pending.
+      iocp_margin: None (default, Algorithm 1) or a distance in the constraints' units:
+        the iOCP penalises ``max(0, g_B + margin)`` instead of ``max(0, g_B)``. The
+        quadratic penalty's pull vanishes at the boundary, so without a margin the last
+        metre of a gap opens slowly; with one the iOCP aims past it.
       include_target_cost: the iOCP also minimises ``J_B`` (the paper's prose; Algorithm 1
         has only ``J_A``); see :func:`~mpcbuilder.iocp.iocp`.
       readout: maps the solved OCP's predicted states to ``result.path`` (for the iOCP,
@@ -314,6 +325,7 @@ class Switcher:
         share_cache: bool = False,
         rho_growth: float | None = None,
         include_target_cost: bool = False,
+        iocp_margin: float | None = None,
     ):
         if readout is not None and getattr(solver.params, "predict", True) is False:
             raise ValueError("a readout needs the solver's predicted trajectory: predict=True")
@@ -327,6 +339,9 @@ class Switcher:
         if rho_growth is not None and not (math.isfinite(rho_growth) and rho_growth > 0):
             raise ValueError(f"rho_growth must be a finite number > 0, got {rho_growth!r}")
         self.rho_growth = None if rho_growth is None else float(rho_growth)
+        if iocp_margin is not None and not (math.isfinite(iocp_margin) and iocp_margin >= 0):
+            raise ValueError(f"iocp_margin must be a finite number >= 0, got {iocp_margin!r}")
+        self.iocp_margin = None if iocp_margin is None else float(iocp_margin)
         self.include_target_cost = bool(include_target_cost)
         self.readout = readout
         self.direct = bool(direct)
@@ -334,12 +349,14 @@ class Switcher:
         self._step = _step_cache(
             pure, self.direct, readout, cache_size, share_cache, self.include_target_cost
         )
-        # what the compiled step gets: (rho_g, rho_h) or (rho_g, rho_h, growth)
-        self._rho = (
-            self.rho
-            if self.rho_growth is None
-            else np.append(self.rho, np.float32(self.rho_growth)).astype(np.float32)
-        )
+        # what the compiled step gets: the pair alone (the paper's iOCP), or with the options
+        self._rho: Any = self.rho
+        if self.rho_growth is not None or self.iocp_margin is not None:
+            self._rho = {"rho": self.rho}
+            if self.rho_growth is not None:
+                self._rho["growth"] = np.float32(self.rho_growth)
+            if self.iocp_margin is not None:
+                self._rho["margin"] = np.float32(self.iocp_margin)
 
     @property
     def compilations(self) -> int:

@@ -403,3 +403,22 @@ def test_adaptive_cruise_constraint_is_the_signed_gap():
     # Ego 15 m past the leader: signed 10 - (100 - 115) = 25 (violated); Table I's norm
     # would give 10 - |115 - 100| = -5 (satisfied).
     assert g_distance(115.0) == pytest.approx(25.0)
+
+
+def test_near_misses_over_the_whole_episode_and_over_iocp_steps():
+    # Ego in lane 1 throughout (y = 4): 5 steps, 6 scenes. Own-lane leader gaps per scene
+    # 30, 12, 9, 7, 15, 3 m; status per step: feasible, assisted, assisted, feasible,
+    # feasible. Whole episode: min(30, 12, 9, 7, 15, 3) = 3 m (the final scene counts).
+    # iOCP steps are k = 1, 2: min(12, 9) = 9 m. TTC per scene 9, 4, 2.5, 1.5, 5, 0.6 s:
+    # whole min 0.6 s, over the iOCP steps min(4, 2.5) = 2.5 s.
+    front = [30.0, 12.0, 9.0, 7.0, 15.0, 3.0]
+    gaps = [[[20.0, 20.0], [f, 20.0], [20.0, 20.0]] for f in front]
+    log = _log([4.0] * 6, gaps, [1] * 5)
+    log.ttc = [9.0, 4.0, 2.5, 1.5, 5.0, 0.6]
+    log.status = [0, 1, 1, 0, 0]
+    m = summarize(log, LANES, n_steps=5)
+    assert (m["min_front_gap_m"], m["min_ttc_s"]) == (3.0, 0.6)
+    assert (m["min_front_gap_iocp_m"], m["min_ttc_iocp_s"]) == (9.0, 2.5)
+    log.status = [0] * 5  # no iOCP step: no figure
+    m = summarize(log, LANES, n_steps=5)
+    assert m["min_front_gap_iocp_m"] == math.inf and m["min_ttc_iocp_s"] == math.inf

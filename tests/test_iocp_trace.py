@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.iocp_trace import compare, openable, table
+from benchmarks.iocp_report import compare, table
+from benchmarks.iocp_trace import openable
 
 ON = np.array([True])
 

@@ -181,7 +181,9 @@ def test_new_numbers_reuse_the_entry_and_a_new_shape_compiles_once_more():
     assert (cache.compilations, len(cache)) == (2, 2)
 
 
-@pytest.mark.skipif(jax.default_backend() != "cpu", reason="machine: device arrays are packed on CPU only")
+@pytest.mark.skipif(
+    jax.default_backend() != "cpu", reason="machine: device arrays are packed on CPU only"
+)
 def test_host_or_device_form_of_a_number_does_not_recompile_on_cpu():
     cache = StructureCache(_mixed_fn)
     t = _mixed()

@@ -353,7 +353,8 @@ def test_readout_sees_prev_names_in_the_iocp_and_direct_mode_never_assists():
 
 
 def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
-    """(rho_g, rho_h, growth) at count n solves the iOCP of rho * growth**n, exactly."""
+    """{"rho", "growth"} at count n solves the iOCP of rho * growth**n, exactly; a margin
+    solves the iOCP whose penalty is on g + margin."""
     from mpcbuilder.switcher import switched_step
 
     sw = cart_switcher()
@@ -361,18 +362,23 @@ def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
     prev, target = cart(), cart(v_max=-1.0)  # infeasible: the iOCP runs
     x0 = {k: np.float32(v) for k, v in X0.items()}
 
-    def solve(rho, n):
+    def solve(rho, n, **extra):
+        weights = {"rho": np.float32(rho), **{k: np.float32(v) for k, v in extra.items()}}
         out = switched_step(
-            MPPI.pure_step, sw.solver.params, prev, target, np.float32(rho), state.solver,
+            MPPI.pure_step, sw.solver.params, prev, target, weights, state.solver,
             np.int32(n), np.int32(50), x0,
         )  # fmt: skip
         assert int(out.mode) == Mode.IOCP
         return float(out.cost), np.asarray(out.u)
 
-    grown = solve([2.0, 2.0, 2.0], 4)  # 2 * 2**4 = 32
+    grown = solve([2.0, 2.0], 4, growth=2.0)  # 2 * 2**4 = 32
     assert grown == solve([32.0, 32.0], 4)
     assert grown != solve([2.0, 2.0], 4)  # the growth changes the problem
-    assert solve([2.0, 2.0, 2.0], 0) == solve([2.0, 2.0], 0)  # growth**0 = 1
+    assert solve([2.0, 2.0], 0, growth=2.0) == solve([2.0, 2.0], 0)  # growth**0 = 1
+    assert solve([2.0, 2.0], 0, margin=0.0) == solve([2.0, 2.0], 0)  # g + 0 = g
+    # the cart's v_max = -1 is violated by |v| + 1 >= 1: a margin of 0.5 adds to every
+    # penalised entry, so the penalty (and the cost of the same samples) grows
+    assert solve([2.0, 2.0], 0, margin=0.5)[0] > solve([2.0, 2.0], 0)[0]
 
 
 def test_switcher_options_of_the_iocp_are_checked_and_compile_apart():
@@ -380,6 +386,8 @@ def test_switcher_options_of_the_iocp_are_checked_and_compile_apart():
         cart_switcher(rho_growth=0.0)
     with pytest.raises(ValueError, match="rho must be"):
         cart_switcher(rho=(1.0, -1.0))
+    with pytest.raises(ValueError, match="iocp_margin"):
+        cart_switcher(iocp_margin=-1.0)
     plain, with_jb = cart_switcher(), cart_switcher(include_target_cost=True)
     outs = []
     for sw in (plain, with_jb):

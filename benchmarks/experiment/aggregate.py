@@ -59,6 +59,18 @@ LATER_COUNTS = (
 )
 
 
+#: Per-episode minima shown as near misses: whole episode and over the iOCP's steps.
+NEAR_MISS = ("min_front_gap_m", "min_ttc_s", "min_front_gap_iocp_m", "min_ttc_iocp_s")
+
+
+def worst(rows: Sequence[dict[str, Any]], field: str) -> tuple[float, int] | None:
+    """The smallest finite ``field`` over the rows and the seed it came from; None when no
+    row has a finite value (``null`` in the JSONL stands for ``inf``)."""
+    found = [(float(r[field]), r["seed"]) for r in rows if r.get(field) is not None]
+    found = [f for f in found if math.isfinite(f[0])]
+    return min(found) if found else None
+
+
 def optional_total(rows: Sequence[dict[str, Any]], field: str) -> int | None:
     """The total of ``field`` over the rows that have it; None when none has it."""
     values = [r[field] for r in rows if r.get(field) is not None]
@@ -122,6 +134,8 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         # keys added with issue #14's metric fixes; None for rows from older runs
         **{k: optional_total(rows, k) for k in LATER_COUNTS},
         "idle_in_lane_change_min_gap_m": _min_or_none(rows, "idle_in_lane_change_min_gap_m"),
+        # near misses: the closest episode's figure and its seed (None: no such rows)
+        **{k: worst(rows, k) for k in NEAR_MISS},
         "wall_s": float(sum(r["wall_s"] for r in rows)),
         "steps": total("steps"),
     }

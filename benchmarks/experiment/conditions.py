@@ -22,9 +22,10 @@ condition, for the offline planner) share one key, so the episode runs once and 
 it. The key is also what the JSONL resume matches on, so a row is never attributed to a
 setting it was not run with.
 
-Everything heavy (JAX, highway-env) is imported inside the ``make_*`` functions: this
-module is imported by the parent process and by every spawned worker before the worker
-has set its XLA flags.
+What a spec becomes in a worker (scenario, builder, planner, loop settings) is
+:mod:`benchmarks.experiment.factories`. Nothing heavy (JAX, highway-env) is imported here:
+this module is imported by the parent process and by every spawned worker before the
+worker has set its XLA flags.
 """
 
 from __future__ import annotations
@@ -213,7 +214,7 @@ class EpisodeSpec:
     @property
     def key(self) -> str:
         """A stable hash of :meth:`identity` (the resume key)."""
-        return _digest(self.identity())
+        return digest(self.identity())
 
     @property
     def recording_stem(self) -> str:
@@ -225,11 +226,11 @@ class EpisodeSpec:
             for k, v in self.planner.items()
             if k not in ("kind", "base_url", "recording_dir", "gguf", "sampling")
         }
-        tag = _digest({"planner": planner, "builder": self.builder, "method": self.method})[:10]
+        tag = digest({"planner": planner, "builder": self.builder, "method": self.method})[:10]
         return f"{self.method}_{self.seed}_{tag}"
 
 
-def _digest(obj: Any) -> str:
+def digest(obj: Any) -> str:
     text = json.dumps(obj, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -348,103 +349,3 @@ def _local_settings(choice: PlannerChoice) -> dict[str, Any] | None:
 
 
 # -- building the pieces (in the worker) ---------------------------------------------------
-
-
-def scenario_key(spec: EpisodeSpec) -> tuple[bool, bool]:
-    """Which adapter the episode needs: ``(discrete, render)``."""
-    render = spec.planner["kind"] != "offline" and bool(spec.planner.get("vision"))
-    return spec.method == "pid", render
-
-
-def make_adapter(spec: EpisodeSpec) -> Any:
-    """The highway scenario for ``spec`` (paper defaults; PID: meta-actions at 20 Hz)."""
-    from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
-
-    discrete, render = scenario_key(spec)
-    if discrete:
-        config = HighwayConfig(
-            discrete=True, discrete_frequency=PID_RECORD_FREQUENCY, render=render
-        )
-    else:
-        config = HighwayConfig(render=render)
-    return HighwayAdapter(config)
-
-
-def builder_key(spec: EpisodeSpec) -> str | None:
-    """Builders with equal keys are interchangeable (a worker keeps one per key)."""
-    return None if spec.builder is None else _digest(spec.builder)
-
-
-def make_builder(spec: EpisodeSpec) -> Any:
-    """The MPC builder for ``spec`` (None for ``pid``)."""
-    if spec.builder is None:
-        return None
-    from mpcbuilder.driving.envs.highway_setup import highway_builder
-
-    b = spec.builder
-    return highway_builder(
-        num_samples=b["num_samples"],
-        literal=b["literal"],
-        use_switcher=b["use_switcher"],
-        n_max=b.get("n_max", 50),
-    )
-
-
-def make_planner(spec: EpisodeSpec) -> Any:
-    """The planner for ``spec`` (a fresh one per episode: planners keep episode memory)."""
-    p = spec.planner
-    if p["kind"] == "offline":
-        from planner.hurried import HurriedDriverPlanner
-
-        return HurriedDriverPlanner(
-            recklessness=p["recklessness"], speed_commands=p["speed_commands"]
-        )
-    from mpcbuilder.driving.commands import MPC_COMMANDS, PID_COMMANDS
-    from planner.factory import make_planner as factory
-
-    prompt = {
-        "safety": p["safety_instruction"],
-        "vision": p["vision"],
-        "commands": PID_COMMANDS if p["commands"] == "pid" else MPC_COMMANDS,
-    }
-    record = None
-    if spec.record_dir and p["kind"] in ("openai", "local"):
-        Path(spec.record_dir).mkdir(parents=True, exist_ok=True)
-        record = Path(spec.record_dir) / f"{spec.recording_stem}.jsonl"
-    if p["kind"] == "local":
-        local = spec.local or {}
-        return factory(
-            "local",
-            model=p["model"],
-            gguf=local.get("gguf"),
-            threads=local.get("threads"),
-            n_ctx=local.get("n_ctx", 4096),
-            record=record,
-            **p["sampling"],
-            **prompt,
-        )
-    if p["kind"] == "openai":
-        return factory(
-            "openai",
-            base_url=p["base_url"],
-            model=p["model"],
-            api_key_env=spec.api_key_env,
-            record=record,
-            **prompt,
-        )
-    recording = Path(p["recording_dir"]) / f"{spec.recording_stem}.jsonl"
-    return factory("replay", recording=recording, model=p["model"], **prompt)
-
-
-def make_loop_config(spec: EpisodeSpec) -> Any:
-    """The loop settings (paper: 30 control steps per plan, PID planning at 1 Hz)."""
-    from mpcbuilder.driving.envs.episode import LoopConfig
-
-    return LoopConfig(
-        method=spec.method,
-        control_steps_per_plan=CONTROL_STEPS_PER_PLAN,
-        pid_plan_period=PID_PLAN_PERIOD,
-        max_steps=spec.max_steps,
-        image_for_planner=scenario_key(spec)[1],
-        feasibility_menu=bool((spec.builder or {}).get("menu", False)),
-    )

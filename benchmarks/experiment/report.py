@@ -40,6 +40,7 @@ from benchmarks.experiment.sections import (
     episodes,
     failed_episodes,
     metric_choices,
+    near_misses,
 )
 from benchmarks.experiment.seeds import SEEDS
 
@@ -135,6 +136,7 @@ def render_report(
     out += sweep_table(aggs, sweep, plots.get(SWEEP_PNG, False))
     out += all_metrics(aggs, conditions, failed)
     out += metric_choices(aggs, conditions)
+    out += near_misses(aggs, conditions)
     out += definitions(steps_label)
     out += episodes(groups, conditions)
     out += failed_episodes(groups, conditions)

@@ -19,6 +19,7 @@ __all__ = [
     "episodes",
     "failed_episodes",
     "metric_choices",
+    "near_misses",
 ]
 
 
@@ -178,6 +179,49 @@ def metric_choices(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
                     cell(a["membership_differs_steps"]),
                     cell(a["membership_differs_decisions"]),
                     cell(a["membership_verdict_differs_decisions"]),
+                )
+            )
+    return out + [""]
+
+
+def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
+    """The closest approach to the leader in the ego's own lane, per method: over whole
+    episodes and over MPC Builder's iOCP steps only, each with the seed it happened in."""
+
+    def cell(x):
+        return "–" if x is None else f"{x[0]:.2f} (seed {x[1]})"
+
+    out = [
+        "## Near misses",
+        "",
+        "Smallest bumper gap to the leader in the ego's own lane and smallest time-to-"
+        "collision to it (while closing), over all episodes, with the seed; then the same "
+        "over the control steps in which MPC Builder solved the iOCP. – : never (no iOCP "
+        "step, never closing in), or rows from a run before these figures existed.",
+        "",
+        row(
+            "condition",
+            "method",
+            "min gap [m]",
+            "min TTC [s]",
+            "min gap, iOCP steps [m]",
+            "min TTC, iOCP steps [s]",
+        ),
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for c in conditions:
+        for m in METHODS:
+            a = aggs.get((c.name, m))
+            if a is None:
+                continue
+            out.append(
+                row(
+                    f"`{c.name}`",
+                    METHOD_NAMES[m],
+                    cell(a["min_front_gap_m"]),
+                    cell(a["min_ttc_s"]),
+                    cell(a["min_front_gap_iocp_m"]),
+                    cell(a["min_ttc_iocp_s"]),
                 )
             )
     return out + [""]

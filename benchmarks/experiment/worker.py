@@ -34,9 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.experiment.conditions import (
-    METHOD_NAMES,
-    EpisodeSpec,
+from benchmarks.experiment.conditions import METHOD_NAMES, EpisodeSpec
+from benchmarks.experiment.factories import (
     builder_key,
     make_adapter,
     make_builder,

@@ -15,11 +15,13 @@ from mpcbuilder.driving.composer import Composer
 from mpcbuilder.driving.feedback import Feedback, SwitchStatus
 from mpcbuilder.driving.menu import MenuEntry, Verdict
 from mpcbuilder.driving.scene import Observation
+from mpcbuilder.driving.step_report import BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task
 
 __all__ = [
     "Assigner",
     "Assignment",
+    "BuilderStats",
     "Command",
     "Composer",
     "Feedback",
@@ -27,6 +29,7 @@ __all__ = [
     "MPCBuilder",
     "MenuEntry",
     "Observation",
+    "StepReport",
     "SwitchStatus",
     "Task",
     "Verdict",

@@ -22,58 +22,12 @@ from mpcbuilder.driving.composer import Composer
 from mpcbuilder.driving.feedback import Feedback, SwitchStatus
 from mpcbuilder.driving.menu import MenuEntry, Verdict, check_all
 from mpcbuilder.driving.scene import Observation
+from mpcbuilder.driving.step_report import LANE_REACHED, BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
 from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
-
-#: A lane change counts as completed once the ego is this close to the target centre [m].
-LANE_REACHED = 0.5
-
-
-@dataclasses.dataclass(frozen=True)
-class StepReport:
-    """What happened in one control step.
-
-    Attributes:
-      status: feasible / assisted / rejected for the commanded task this step.
-      task: the task being executed after this step (``O_prev`` of the next step).
-      target: the commanded task.
-      switching: True while a task switch is pending (target differs from the task).
-      iocp_steps: consecutive iOCP steps so far.
-      violation: why the commanded OCP was infeasible (None when it was feasible).
-      path: predicted ego ``(x, y)`` over the horizon, ``(N + 1, 2)``.
-      cost: MPPI cost of the solved OCP's new nominal sequence.
-      latency_s: wall time of the whole step (assign + compose + check + solve).
-    """
-
-    status: SwitchStatus
-    task: Task
-    target: Task
-    switching: bool
-    iocp_steps: int
-    violation: Violation | None
-    path: np.ndarray
-    cost: float
-    latency_s: float
-
-
-@dataclasses.dataclass
-class BuilderStats:
-    """Per-episode counts of lane-change requests and their outcome."""
-
-    lane_change_requests: int = 0
-    accepted_directly: int = 0
-    assisted: int = 0
-    rejected: int = 0
-    refused: int = 0  # no such lane
-    completed: int = 0
-    aborted: int = 0  # accepted, then infeasible before the ego left its lane
-    # IDLE requested while a lane change was in progress: resolved as "keep the target
-    # lane", which, once switched to, drops LaneChange's gap constraints and the abort path
-    # for the rest of the manoeuvre (counted, not changed: issue #14, item 5).
-    idle_in_lane_change: int = 0
 
 
 def _ego_xy(states: dict[str, Any]) -> Any:
@@ -106,6 +60,8 @@ class MPCBuilder:
       rho_growth: None (the paper's constant ρ) or the factor by which ρ grows per
         consecutive iOCP step (:class:`~mpcbuilder.switcher.Switcher`).
       include_target_cost: the iOCP also minimises the target's cost ``J_B``.
+      iocp_margin: None or the margin the iOCP aims inside the target's constraints by
+        (:class:`~mpcbuilder.switcher.Switcher`).
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -128,6 +84,7 @@ class MPCBuilder:
         share_cache: bool = True,
         rho_growth: float | None = None,
         include_target_cost: bool = False,
+        iocp_margin: float | None = None,
     ):
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
@@ -148,6 +105,7 @@ class MPCBuilder:
             share_cache=share_cache,
             rho_growth=rho_growth,
             include_target_cost=include_target_cost,
+            iocp_margin=iocp_margin,
         )
         self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()

@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from mpcbuilder.driving.builder import LANE_REACHED
 from mpcbuilder.driving.commands import MPC_COMMANDS, Command
 from mpcbuilder.driving.envs.gaps import lane_gaps, nearest_centre_gaps, unsafe_at_decision
 from mpcbuilder.driving.envs.highway import HighwayAdapter, StepInfo
 from mpcbuilder.driving.feedback import SwitchStatus
 from mpcbuilder.driving.scene import Observation
+from mpcbuilder.driving.step_report import LANE_REACHED
 
 METHODS = ("mpcbuilder", "direct", "pid")
 _STATUS_CODE = {SwitchStatus.FEASIBLE: 0, SwitchStatus.ASSISTED: 1, SwitchStatus.REJECTED: 2}

@@ -209,6 +209,14 @@ def latency_percentiles_ms(x: np.ndarray) -> dict[str, float]:
     return {"p50": float(p[0]), "p90": float(p[1]), "p99": float(p[2]), "max": float(x.max() * 1e3)}
 
 
+def _min_where(values: np.ndarray, mask: np.ndarray) -> float:
+    """The smallest value where ``mask`` holds (``inf`` where it never does). The scene is
+    recorded once more than the steps (the final one), so the arrays may differ by one."""
+    n = min(len(values), len(mask))
+    picked = values[:n][mask[:n]]
+    return float(np.min(picked)) if picked.size else math.inf
+
+
 def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[str, Any]:
     """Per-episode metrics as a JSON-ready dict.
 
@@ -221,7 +229,8 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
     which ``lane_changes_unfinished`` says how many (0 or 1); ``membership_*`` (see
     :func:`membership_disagreements`) and ``idle_in_lane_change*`` (see
     :func:`idle_in_lane_change`) make the controller's choices visible where the metric's
-    definitions differ from them.
+    definitions differ from them. ``min_front_gap_iocp_m`` and ``min_ttc_iocp_s`` are the
+    own-lane near-miss figures over the iOCP's steps only (``inf`` without any).
     """
     arr = log.arrays()
     ego, u = arr["ego"], arr["u"]
@@ -270,6 +279,9 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "aborted": int(stats.get("aborted", 0)),
         "min_front_gap_m": float(np.min(own_front)) if own_front.size else math.inf,
         "min_ttc_s": float(np.min(arr["ttc"])) if arr["ttc"].size else math.inf,
+        # near misses while MPC Builder's iOCP steers (status 1), own lane's leader
+        "min_front_gap_iocp_m": _min_where(own_front, arr["status"] == 1),
+        "min_ttc_iocp_s": _min_where(arr["ttc"], arr["status"] == 1),
         "rms_jerk_mps3": float(np.sqrt(np.mean(jerk**2))) if jerk.size else 0.0,
         "controller_latency_ms": latency_percentiles_ms(arr["latency_s"]),
         "planner_latency_ms": latency_percentiles_ms(

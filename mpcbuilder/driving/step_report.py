@@ -1,0 +1,59 @@
+"""What MPC Builder reports: per control step (:class:`StepReport`) and per episode
+(:class:`BuilderStats`, the lane-change requests and how they ended)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from mpcbuilder.driving.feedback import SwitchStatus
+from mpcbuilder.driving.tasks import Task
+from mpcbuilder.report import Violation
+
+#: A lane change counts as completed once the ego is this close to the target centre [m].
+LANE_REACHED = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class StepReport:
+    """What happened in one control step.
+
+    Attributes:
+      status: feasible / assisted / rejected for the commanded task this step.
+      task: the task being executed after this step (``O_prev`` of the next step).
+      target: the commanded task.
+      switching: True while a task switch is pending (target differs from the task).
+      iocp_steps: consecutive iOCP steps so far.
+      violation: why the commanded OCP was infeasible (None when it was feasible).
+      path: predicted ego ``(x, y)`` over the horizon, ``(N + 1, 2)``.
+      cost: MPPI cost of the solved OCP's new nominal sequence.
+      latency_s: wall time of the whole step (assign + compose + check + solve).
+    """
+
+    status: SwitchStatus
+    task: Task
+    target: Task
+    switching: bool
+    iocp_steps: int
+    violation: Violation | None
+    path: np.ndarray
+    cost: float
+    latency_s: float
+
+
+@dataclasses.dataclass
+class BuilderStats:
+    """Per-episode counts of lane-change requests and their outcome."""
+
+    lane_change_requests: int = 0
+    accepted_directly: int = 0
+    assisted: int = 0
+    rejected: int = 0
+    refused: int = 0  # no such lane
+    completed: int = 0
+    aborted: int = 0  # accepted, then infeasible before the ego left its lane
+    # IDLE requested while a lane change was in progress: resolved as "keep the target
+    # lane", which, once switched to, drops LaneChange's gap constraints and the abort path
+    # for the rest of the manoeuvre (counted, not changed: issue #14, item 5).
+    idle_in_lane_change: int = 0
