@@ -135,7 +135,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     what.add_argument(
         "--literal",
         action="store_true",
-        help="add Table I's literal costs (indicator-only penalty, Euclidean "
+        help="add Table I's literal costs (one indicator per primitive, Euclidean "
         "distance) for the two MPC methods",
     )
     what.add_argument(

@@ -21,8 +21,10 @@ class Penalty:
     ``C_k = J_k + μ (n_g,k + n_h,k) + quadratic * (Σ max(0, g)^2 + Σ h^2)`` where, with
     ``count="each"`` (default), ``n_g,k`` is the *number* of violated entries of the
     vector ``g_k`` (and ``n_h,k`` of entries with ``|h| > h_tol``); with ``count="any"``
-    each vector counts once, i.e. the indicator of "some entry is violated". Counting
-    each entry keeps a gradient of sorts when several constraints are violated at once.
+    the whole vector counts once, i.e. the indicator of "some entry is violated"; with
+    ``count="primitive"`` each leaf primitive's constraints count once (Table I's form:
+    one indicator per primitive). Counting each entry keeps a gradient of sorts when
+    several constraints are violated at once.
 
     Attributes:
       mu: indicator weight μ, default 100 (the paper's value).
@@ -32,18 +34,18 @@ class Penalty:
         term exists is structure (decided at construction from ``quadratic != 0``); its
         weight is a traced number, so 1.0 → 2.0 does not recompile, 0 → 1.0 does.
       h_tol: tolerance of the equality indicator, default 1e-3.
-      count: ``"each"`` or ``"any"`` (static).
+      count: ``"each"``, ``"primitive"`` or ``"any"`` (static).
     """
 
     mu: Array = 100.0
     quadratic: Array = 0.0
     h_tol: Array = 1e-3
-    count: Literal["each", "any"] = static("each")
+    count: Literal["each", "primitive", "any"] = static("each")
     shaped: bool | None = static(None)
 
     def __post_init__(self) -> None:
-        if self.count not in ("each", "any"):
-            raise ValueError(f"count must be 'each' or 'any', got {self.count!r}")
+        if self.count not in ("each", "primitive", "any"):
+            raise ValueError(f"count must be 'each', 'primitive' or 'any', got {self.count!r}")
         if self.shaped is None:
             object.__setattr__(self, "shaped", not is_known_zero(self.quadratic))
         convert_fields(self, ("mu", "quadratic", "h_tol"))
@@ -52,7 +54,7 @@ class Penalty:
         """The penalty of one constraint group (vectors ``g`` and ``h``)."""
         g_viol = (g > 0).astype(DTYPE)
         h_viol = (jnp.abs(h) > self.h_tol).astype(DTYPE)
-        if self.count == "any":
+        if self.count in ("any", "primitive"):  # one indicator per vector given
             n = jnp.max(g_viol, initial=0.0) + jnp.max(h_viol, initial=0.0)
         else:
             n = jnp.sum(g_viol) + jnp.sum(h_viol)

@@ -424,3 +424,33 @@ def test_the_builder_refuses_a_solver_that_does_not_predict():
 
     with pytest.raises(ValueError, match="predict=True"):
         MPCBuilder(solver=MPPI(num_samples=64, predict=False))
+
+
+def test_control_cost_tilts_the_update_towards_zero_input_as_the_theory_says():
+    """With zero stage cost the sample cost is γ λ Σ_t u ε / σ² only, so the weights are
+    exp(-γ Σ_t u z_t / σ): an exponential tilt of the Gaussian z by -γ u / σ per step,
+    whose weighted mean input is u + σ (-γ u / σ) = (1 - γ) u. At u = 2, σ = 1: γ = 0
+    keeps 2, γ = 0.5 gives 1 (K = 4096: the weighted mean's error is a few hundredths)."""
+    from mpcbuilder import MPPI, OCP, Primitive, pytree_dataclass, static
+
+    @pytree_dataclass
+    class Free(Primitive):  # p' = u, no cost, no constraints
+        input_names = ("u",)
+        name: str = static("free")
+
+        def state_spec(self):
+            return {"p": ()}
+
+        def dynamics(self, x, u):
+            return {"p": u[0]}
+
+    ocp = OCP(Free(), u_min=(-100.0,), u_max=(100.0,), dt=0.1, horizon=1)
+    means = {}
+    for gamma in (0.0, 0.5):
+        solver = MPPI(num_samples=4096, temperature=1.0, noise_std=(1.0,), control_cost=gamma)
+        state = solver.init(ocp)._replace(nominal=jnp.full((1, 1), 2.0))
+        result, _ = solver.step(ocp, state, {"p": 0.0})
+        means[gamma] = float(result.u[0])
+    assert abs(means[0.0] - 2.0) < 0.1 and abs(means[0.5] - 1.0) < 0.15, means
+    with pytest.raises(ValueError, match="control_cost"):
+        MPPI(control_cost=-1.0)

@@ -230,6 +230,33 @@ def test_penalty_counts_by_hand():
         Penalty(count="all")
 
 
+def test_penalty_per_primitive_counts_each_primitives_violation_once():
+    """Table I's form: one indicator per primitive, i.e. per constraint group."""
+    from mpcbuilder import Primitive
+
+    class Two(Primitive):  # two leaf primitives' groups: g1 2 violations; g2 none, h2 two
+        name = "two"
+
+        def constraint_groups(self, s):
+            return [
+                (jnp.array([0.5, 2.0, -1.0]), jnp.zeros((0,))),
+                (jnp.array([-0.1]), jnp.array([0.01, 0.02])),
+            ]
+
+        def inequality(self, s):
+            return jnp.array([0.5, 2.0, -1.0, -0.1])
+
+        def equality(self, s):
+            return jnp.array([0.01, 0.02])
+
+    model = Two()
+    # each: 2 + 0 entries of g, 2 of h -> 4; primitive: group 1 (1 + 0), group 2 (0 + 1) -> 2;
+    # any: one indicator for all of g (1) and all of h (1) -> 2
+    assert float(Penalty().of(model, None)) == 100.0 * 4
+    assert float(Penalty(count="primitive").of(model, None)) == 100.0 * 2
+    assert float(Penalty(count="any").of(model, None)) == 100.0 * 2
+
+
 @pytest.mark.parametrize(
     "penalty",
     [Penalty(), Penalty(mu=7.0), Penalty(count="any"), Penalty(mu=50.0, quadratic=0.3)],

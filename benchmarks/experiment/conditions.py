@@ -73,7 +73,7 @@ class Condition:
       recklessness: the offline planner's probability of ignoring a too-small gap; None
         takes its default for ``safety_instruction``.
       n_max: iOCP step limit of LVLM-MPCBuilder (0: reject infeasible switches at once).
-      literal: Table I's literal costs (indicator-only penalty, Euclidean distance).
+      literal: Table I's literal costs (one indicator per primitive, Euclidean distance).
       feasibility_menu: MPC Builder checks every command before each decision and the
         planner sees the verdicts (beyond the paper; LVLM-MPCBuilder only).
     """
@@ -102,7 +102,7 @@ NO_IOCP = Condition(
 #: Table I's literal forms (not in the paper's tables; the notes' measured departure).
 LITERAL = Condition(
     "literal",
-    "Table I's literal costs: indicator-only penalty, Euclidean distance",
+    "Table I's literal costs: one indicator per primitive, Euclidean distance",
     methods=("mpcbuilder", "direct"),
     literal=True,
 )

@@ -5,7 +5,10 @@ perturbations, clip the perturbed sequences to U, roll every sample out through 
 (``lax.scan`` over the horizon, ``vmap`` over samples inside it), score it with the MPPI
 cost ``Σ_k C_k`` (:meth:`mpcbuilder.OCP.mppi_costs`), and average the samples with weights
 ``exp(-(S - min S) / λ)``. Subtracting the minimum keeps the weights finite even when
-every sample is infeasible (all costs ≥ μ): the best sample always has weight 1.
+every sample is infeasible (all costs ≥ μ): the best sample always has weight 1. ``S`` is
+the rollout's cost only, as in the paper: the control-cost term ``γ λ Σ_t uᵀ Σ⁻¹ ε`` of
+the MPPI literature (Williams et al.'s information-theoretic update) is left out by
+default and is opt-in as ``control_cost = γ`` (:class:`MPPIParams`).
 
 Defaults are the paper's (Section V-A): noise variances 2.0 for ``a`` and 0.01 for
 ``delta`` (standard deviations √2 and 0.1), μ = 100 in the :class:`Penalty`; the
@@ -114,6 +117,10 @@ class MPPIParams:
         first starts from the shifted warm start; each next one from the previous
         update's nominal (no shift), with fresh noise. ``min_cost``, ``mean_cost`` and
         ``ess`` are the last update's.
+      control_cost: γ of the literature's control-cost term: each sample's cost gains
+        ``γ λ Σ_t u_tᵀ Σ⁻¹ ε_t`` (``u`` the nominal, ``ε`` the unclipped perturbation,
+        ``Σ = diag(noise_std²)``). Default 0: the paper's update, which omits it. Whether
+        the term exists is structure (from ``control_cost != 0``), its value traced.
 
     Raises:
       ValueError: ``temperature <= 0``, a negative or non-finite ``noise_std``,
@@ -129,19 +136,25 @@ class MPPIParams:
     predict: bool = static(True)
     ess_floor: bool | None = static(None)  # derived: is min_ess > 0 (structure, like shaping)
     iterations: int = static(1)
+    control_cost: Array = 0.0
+    control_costed: bool | None = static(None)  # derived: is control_cost != 0 (structure)
 
     def __post_init__(self) -> None:
         if self.penalty is None:
             object.__setattr__(self, "penalty", Penalty())
         if self.ess_floor is None:
             object.__setattr__(self, "ess_floor", not is_known_zero(self.min_ess))
-        fields = ("temperature", "min_ess") + (() if self.noise_std is None else ("noise_std",))
+        if self.control_costed is None:
+            object.__setattr__(self, "control_costed", not is_known_zero(self.control_cost))
+        fields = ("temperature", "min_ess", "control_cost")
+        fields += () if self.noise_std is None else ("noise_std",)
         convert_fields(self, fields)
         for name in ("num_samples", "iterations"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"MPPIParams.{name} must be an int >= 1, got {value!r}")
         _positive_scalar("MPPIParams", "temperature", self.temperature)
+        _positive_scalar("MPPIParams", "control_cost", self.control_cost, allow_zero=True)
         if is_concrete(self.min_ess):
             m = np.asarray(self.min_ess)
             if m.shape != () or not 0.0 <= m <= 1.0:
@@ -271,6 +284,9 @@ def _update(params: MPPIParams, std: Array, ocp: OCP, x0, nominal: Array, u_prev
     )
     x0 = ocp.initial_state(x0)
     costs = ocp.mppi_costs(x0, rows, u_prev, params.penalty)
+    if params.control_costed:  # γ λ Σ_t uᵀ Σ⁻¹ ε with ε = std · z: Σ_i u_i · z_i / std_i
+        cross = sum(nominal[:, i] @ z[:, i, :] / std[i] for i in range(m))
+        costs = costs + params.control_cost * params.temperature * cross
     costs = jnp.nan_to_num(costs, nan=_HUGE, posinf=_HUGE, neginf=-_HUGE)
     best = jnp.min(costs)
     if params.ess_floor:
@@ -300,6 +316,8 @@ class MPPI:
         :class:`MPPIParams`); False skips that rollout.
       iterations: MPPI updates per call at the same ``x(t)`` (see :class:`MPPIParams`).
       cache_size: how many OCP structures to keep compiled.
+      control_cost: γ of the literature's control-cost term, default 0 (the paper's
+        update; see :class:`MPPIParams`).
 
     Raises:
       ValueError: a parameter is out of range (see :class:`MPPIParams`).
@@ -326,6 +344,7 @@ class MPPI:
         predict: bool = True,
         iterations: int = 1,
         cache_size: int = 32,
+        control_cost: float = 0.0,
     ):
         self.params = MPPIParams(
             temperature=temperature,
@@ -336,6 +355,7 @@ class MPPI:
             min_ess=min_ess,
             predict=predict,
             iterations=iterations,
+            control_cost=control_cost,
         )
         self._step = StructureCache(mppi_step, maxsize=cache_size, name="mppi_step")
         self._with_default_noise = DefaultParams("noise_std", default_noise_std)

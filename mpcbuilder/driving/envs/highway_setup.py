@@ -74,7 +74,8 @@ def highway_builder(
       num_samples: MPPI's K.
       temperature: MPPI's λ.
       shaping: weight of the quadratic constraint shaping (0 with ``literal``).
-      literal: Table I's literal costs and constraints, indicator-only penalty.
+      literal: Table I's literal costs and constraints: one indicator per primitive
+        (``Penalty(count="primitive")``), no shaping.
       use_switcher: False gives the LVLM2MPC baseline (direct solve).
       n_max: iOCP step limit (0: reject at once, the no-iOCP ablation).
       rho: iOCP penalty coefficients.
@@ -83,7 +84,8 @@ def highway_builder(
       n_slots: surrounding-vehicle slots.
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
     """
-    penalty = Penalty(quadratic=0.0 if literal else shaping)
+    # literal: Table I as written, one indicator per primitive and no shaping
+    penalty = Penalty(quadratic=0.0, count="primitive") if literal else Penalty(quadratic=shaping)
     return MPCBuilder(
         # The highway's input space, bounds and noise, explicitly (the generic defaults
         # derive the same values from the bicycle; this keeps the loop independent of them).
