@@ -43,6 +43,10 @@ class Intermediate(Primitive):
         constraints, default 3 and 3 (see :func:`iocp`).
       include_target_cost: also add ``J_B`` (static), default False.
       margin_g: None (Algorithm 1) or a margin: the penalty is on ``max(0, g_B + margin)``.
+      rho_prev: None (Algorithm 1) or a weight: the cost also gains
+        ``rho_prev Σ max(0, g_A)² + rho_prev ||h_A||²``, the kept constraints' own
+        violations, so that a sampling solver (which only penalises constraints) cannot
+        trade ``O_prev``'s safety for the target's feasibility.
     """
 
     prev: Primitive
@@ -51,12 +55,14 @@ class Intermediate(Primitive):
     rho_h: Array = 3.0
     include_target_cost: bool = static(False)
     margin_g: Array | None = None
+    rho_prev: Array | None = None
     name: str = static("iocp")
 
     def __post_init__(self) -> None:
         convert_fields(self, ("rho_g", "rho_h"))
-        if self.margin_g is not None:
-            convert_fields(self, ("margin_g",))
+        for f in ("margin_g", "rho_prev"):
+            if getattr(self, f) is not None:
+                convert_fields(self, (f,))
 
     @property
     def input_names(self):  # type: ignore[override]
@@ -102,6 +108,16 @@ class Intermediate(Primitive):
         b = s._replace(x=_view(s.x, TARGET), dx=_view(s.dx, TARGET))
         return a, b
 
+    def guard(self, s_a: Stage) -> Array:
+        """``rho_prev (Σ max(0, g_A)² + ||h_A||²)``: the kept constraints as a cost too."""
+        total = jnp.zeros((), DTYPE)
+        for g, h in self.prev.constraint_groups(s_a):
+            if g.size:
+                total = total + jnp.sum(jnp.maximum(g, 0.0) ** 2)
+            if h.size:
+                total = total + jnp.sum(h * h)
+        return self.rho_prev * total
+
     def penalty(self, s_b: Stage) -> Array:
         """``P_k = ρ_g Σ max(0, g_B)² + ρ_h ||h_B||²`` (Algorithm 1, line 7)."""
         # Group by group (the same sums): the concatenated g_B of a composite batches into a
@@ -122,6 +138,8 @@ class Intermediate(Primitive):
         # Algorithm 1, line 8: the penalty is summed over k = 0..N-1, not at the terminal
         # stage. jnp.where, because a Stage passed through jit carries `terminal` traced.
         j = self.prev.cost(s_a) + jnp.where(s.terminal, 0.0, self.penalty(s_b))
+        if self.rho_prev is not None:
+            j = j + jnp.where(s.terminal, 0.0, self.guard(s_a))
         if self.include_target_cost:
             j = j + self.target.cost(s_b)
         return j
@@ -143,6 +161,7 @@ def iocp(
     rho_h: float | Array = 3.0,
     include_target_cost: bool = False,
     margin_g: float | Array | None = None,
+    rho_prev: float | Array | None = None,
 ) -> OCP:
     """Build ``iOCP(O_prev, O_target)`` (Algorithm 1).
 
@@ -162,6 +181,9 @@ def iocp(
       margin_g: None (Algorithm 1) or a margin in the constraints' units: the penalty is
         on ``max(0, g_B + margin)``, so the iOCP aims that far inside the target's feasible
         set instead of at its boundary, where the quadratic penalty's pull vanishes.
+      rho_prev: None (Algorithm 1) or a weight on ``O_prev``'s own violations as a cost
+        (:class:`Intermediate`); with MPPI, whose constraints are penalties, it keeps the
+        target's penalty from outweighing the constraints the iOCP promises to keep.
 
     Returns:
       An :class:`OCP` with ``prev``'s horizon, Δτ and input bounds. Its initial state is
@@ -172,5 +194,7 @@ def iocp(
     """
     if prev.horizon != target.horizon:
         raise ValueError(f"horizons differ: {prev.horizon} vs {target.horizon}")
-    model = Intermediate(prev.model, target.model, rho_g, rho_h, include_target_cost, margin_g)
+    model = Intermediate(
+        prev.model, target.model, rho_g, rho_h, include_target_cost, margin_g, rho_prev
+    )
     return OCP(model, u_min=prev.u_min, u_max=prev.u_max, dt=prev.dt, horizon=prev.horizon)

@@ -7,171 +7,37 @@ Algorithm 2, per control step, for the commanded OCP ``O_task`` and the previous
 3. else: solve ``O_prev``, ``n_iOCP = 0``, the command is rejected.
 
 :class:`Switcher` is the public object: it works on any two OCPs of one input space (no
-lanes, no commands) and keeps the iOCP count. Underneath, :func:`switch` is the decision
-as a pure function and :func:`switched_step` runs the feasibility check, the decision and
-the chosen solve in one compiled program (the three solves are the branches of a
-``lax.switch``, of which only one executes), so a control step has one dispatch and no
-host round-trip between check and solve.
+lanes, no commands) and keeps the iOCP count. Underneath (:mod:`mpcbuilder.switch_step`),
+:func:`switch` is the decision as a pure function and :func:`switched_step` runs the
+feasibility check, the decision and the chosen solve in one compiled program (the three
+solves are the branches of a ``lax.switch``, of which only one executes), so a control step
+has one dispatch and no host round-trip between check and solve.
 """
 
 from __future__ import annotations
 
-import enum
 import functools
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from mpcbuilder._pytree import as_float, one_vector
-from mpcbuilder.feasibility import Feasibility, check_feasibility
-from mpcbuilder.iocp import PREV, iocp
+from mpcbuilder._pytree import as_float
+from mpcbuilder.feasibility import Feasibility
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP
-from mpcbuilder.primitive import Array, State
 from mpcbuilder.report import Violation
-
-
-class Mode(enum.IntEnum):
-    """Which OCP the switcher solved."""
-
-    TARGET = 0  # the commanded OCP (feasible)
-    IOCP = 1  # the intermediate OCP (assisting the switch)
-    PREV = 2  # the previous OCP (the switch was rejected)
-
-
-def switch(feasible: Any, n_iocp: Any, n_max: Any) -> tuple[Any, Any]:
-    """Algorithm 2's decision. Works on Python values and on traced arrays.
-
-    Returns:
-      ``(mode, n_iocp_next)``; ``mode == Mode.PREV`` means the command is rejected.
-    """
-    mode = jnp.where(feasible, Mode.TARGET, jnp.where(n_iocp < n_max, Mode.IOCP, Mode.PREV))
-    return mode, jnp.where(mode == Mode.IOCP, n_iocp + 1, 0)
-
-
-#: Reads what a caller wants to see of the solved OCP's predicted states (see :class:`Switcher`).
-Readout = Callable[[State], Any]
-
-
-def prev_view(states: State) -> dict[str, Array]:
-    """An iOCP's states as ``O_prev`` names them (its ``A/`` copy, prefix removed)."""
-    n = len(PREV)
-    return {k[n:]: v for k, v in states.items() if k.startswith(PREV)}
-
-
-class SwitchedStep(NamedTuple):
-    """Outputs of one fused switcher step (device arrays).
-
-    ``path`` is the readout of the solved OCP's predicted states (None without one).
-    """
-
-    u: Array
-    mode: Array
-    n_iocp: Array
-    feasibility: Feasibility
-    path: Any
-    cost: Array
-    solver_state: Any
-
-
-SolverStep = Callable[[Any, OCP, Any, Mapping[str, Any]], tuple[Any, Any]]
-
-
-def _identity(states: State) -> State:
-    return states
-
-
-def switched_step(
-    solver_step: SolverStep,
-    params: Any,
-    prev: OCP,
-    target: OCP,
-    rho: Array | Mapping[str, Array],
-    solver_state: Any,
-    n_iocp: Array,
-    n_max: Array,
-    x0: Mapping[str, Any],
-    *,
-    readout: Readout | None = None,
-    include_target_cost: bool = False,
-) -> SwitchedStep:
-    """Feasibility check of ``target``, Algorithm 2, and the chosen solve (pure).
-
-    Args:
-      solver_step: a pure ``(params, ocp, state, x0) -> (result, state)`` solver step whose
-        result has ``u``, ``trajectory`` and ``cost`` (e.g. :func:`mppi_step`).
-      params: the solver's parameters.
-      prev, target: ``O_prev`` and ``O_task``, both built from the current observation.
-      rho: ``(rho_g, rho_h)`` of the iOCP, or a mapping with ``"rho"`` (that pair) and
-        optionally ``"growth"`` (the iOCP solved at count ``n_iocp`` uses
-        ``rho * growth ** n_iocp``) and ``"margin"`` (the iOCP penalises
-        ``max(0, g_B + margin)``: it aims that far inside the target's feasible set).
-        Which keys are present is structure; their numbers are traced.
-      solver_state: carries the previous optimal inputs used by the feasibility check.
-      n_iocp, n_max: consecutive iOCP count and its limit.
-      x0: measured state.
-      readout: maps the solved OCP's predicted states to ``path`` (for the iOCP, the
-        states of its ``O_prev`` copy, :func:`prev_view`); its output must have one
-        structure for all three OCPs. None: ``path`` is None.
-      include_target_cost: the iOCP adds ``J_B`` (see :func:`~mpcbuilder.iocp.iocp`).
-    """
-    feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
-    weights = dict(rho) if isinstance(rho, Mapping) else {"rho": rho}
-    rho = weights["rho"]
-    if "growth" in weights:  # a growing penalty: rho_k = rho * growth ** n_iocp
-        rho = rho * weights["growth"] ** n_iocp.astype(rho.dtype)
-    margin = weights.get("margin")
-    mode, n_next = switch(feas.feasible, n_iocp, n_max)
-    # The branches rebuild their numbers from one vector: a branch's closed-over arrays
-    # are operands of XLA's conditional, each materialised on its own (see _pytree.one_vector).
-    # The iOCP is built inside its branch, from the same numbers as the other two.
-    numbers, unravel = one_vector((params, prev, target, (rho, margin), x0))
-    candidates = (
-        (lambda prev, target, w: target, _identity),
-        (
-            lambda prev, target, w: iocp(
-                prev, target, w[0][0], w[0][1], include_target_cost, margin_g=w[1]
-            ),
-            prev_view,
-        ),
-        (lambda prev, target, w: prev, _identity),
-    )
-
-    def branch(make_ocp, view):
-        def run():
-            p, prev_, target_, rho_, x = unravel(numbers)
-            result, state = solver_step(p, make_ocp(prev_, target_, rho_), solver_state, x)
-            path = None if readout is None else readout(view(result.trajectory.states))
-            return result.u, path, result.cost, state
-
-        return run
-
-    u, path, cost, state = jax.lax.switch(mode, [branch(*c) for c in candidates])
-    return SwitchedStep(u, mode, n_next, feas, path, cost, state)
-
-
-def direct_step(
-    solver_step: SolverStep,
-    params: Any,
-    target: OCP,
-    solver_state: Any,
-    x0: Mapping[str, Any],
-    *,
-    readout: Readout | None = None,
-) -> SwitchedStep:
-    """Solve ``target`` with no check and no iOCP (the LVLM2MPC baseline), same outputs.
-
-    The feasibility check is still computed, for the record only: nothing depends on it.
-    """
-    feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
-    result, state = solver_step(params, target, solver_state, x0)
-    path = None if readout is None else readout(result.trajectory.states)
-    zero = jnp.zeros((), jnp.int32)
-    return SwitchedStep(result.u, zero, zero, feas, path, result.cost, state)
+from mpcbuilder.switch_step import (  # noqa: F401  (re-exported: the pure step and its parts)
+    Mode,
+    Readout,
+    SolverStep,
+    SwitchedStep,
+    direct_step,
+    prev_view,
+    switch,
+    switched_step,
+)
 
 
 # ----- the public object -------------------------------------------------------------------
@@ -272,6 +138,10 @@ class Switcher:
         the iOCP penalises ``max(0, g_B + margin)`` instead of ``max(0, g_B)``. The
         quadratic penalty's pull vanishes at the boundary, so without a margin the last
         metre of a gap opens slowly; with one the iOCP aims past it.
+      iocp_guard: None (default, Algorithm 1) or a weight: the iOCP's cost also gains
+        ``O_prev``'s own constraint violations times it (:func:`~mpcbuilder.iocp.iocp`'s
+        ``rho_prev``). A sampling solver only penalises constraints, so without it the
+        target's penalty can outweigh the constraints the iOCP keeps.
       include_target_cost: the iOCP also minimises ``J_B`` (the paper's prose; Algorithm 1
         has only ``J_A``); see :func:`~mpcbuilder.iocp.iocp`.
       readout: maps the solved OCP's predicted states to ``result.path`` (for the iOCP,
@@ -326,6 +196,7 @@ class Switcher:
         rho_growth: float | None = None,
         include_target_cost: bool = False,
         iocp_margin: float | None = None,
+        iocp_guard: float | None = None,
     ):
         if readout is not None and getattr(solver.params, "predict", True) is False:
             raise ValueError("a readout needs the solver's predicted trajectory: predict=True")
@@ -342,6 +213,9 @@ class Switcher:
         if iocp_margin is not None and not (math.isfinite(iocp_margin) and iocp_margin >= 0):
             raise ValueError(f"iocp_margin must be a finite number >= 0, got {iocp_margin!r}")
         self.iocp_margin = None if iocp_margin is None else float(iocp_margin)
+        if iocp_guard is not None and not (math.isfinite(iocp_guard) and iocp_guard >= 0):
+            raise ValueError(f"iocp_guard must be a finite number >= 0, got {iocp_guard!r}")
+        self.iocp_guard = None if iocp_guard is None else float(iocp_guard)
         self.include_target_cost = bool(include_target_cost)
         self.readout = readout
         self.direct = bool(direct)
@@ -351,12 +225,14 @@ class Switcher:
         )
         # what the compiled step gets: the pair alone (the paper's iOCP), or with the options
         self._rho: Any = self.rho
-        if self.rho_growth is not None or self.iocp_margin is not None:
+        if any(v is not None for v in (self.rho_growth, self.iocp_margin, self.iocp_guard)):
             self._rho = {"rho": self.rho}
             if self.rho_growth is not None:
                 self._rho["growth"] = np.float32(self.rho_growth)
             if self.iocp_margin is not None:
                 self._rho["margin"] = np.float32(self.iocp_margin)
+            if self.iocp_guard is not None:
+                self._rho["guard"] = np.float32(self.iocp_guard)
 
     @property
     def compilations(self) -> int:

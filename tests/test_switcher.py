@@ -362,10 +362,10 @@ def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
     prev, target = cart(), cart(v_max=-1.0)  # infeasible: the iOCP runs
     x0 = {k: np.float32(v) for k, v in X0.items()}
 
-    def solve(rho, n, **extra):
+    def solve(rho, n, kept=prev, **extra):
         weights = {"rho": np.float32(rho), **{k: np.float32(v) for k, v in extra.items()}}
         out = switched_step(
-            MPPI.pure_step, sw.solver.params, prev, target, weights, state.solver,
+            MPPI.pure_step, sw.solver.params, kept, target, weights, state.solver,
             np.int32(n), np.int32(50), x0,
         )  # fmt: skip
         assert int(out.mode) == Mode.IOCP
@@ -379,6 +379,11 @@ def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
     # the cart's v_max = -1 is violated by |v| + 1 >= 1: a margin of 0.5 adds to every
     # penalised entry, so the penalty (and the cost of the same samples) grows
     assert solve([2.0, 2.0], 0, margin=0.5)[0] > solve([2.0, 2.0], 0)[0]
+    # the guard prices O_prev's own violations: none when O_prev holds (|v| = 2 <= 5), and
+    # more cost when it does not (v_max = 1.5 < |v| = 2)
+    assert solve([2.0, 2.0], 0, guard=3.0) == solve([2.0, 2.0], 0, guard=0.0)
+    tight = cart(v_max=1.5)
+    assert solve([2.0, 2.0], 0, tight, guard=3.0)[0] > solve([2.0, 2.0], 0, tight)[0]
 
 
 def test_switcher_options_of_the_iocp_are_checked_and_compile_apart():
@@ -388,6 +393,8 @@ def test_switcher_options_of_the_iocp_are_checked_and_compile_apart():
         cart_switcher(rho=(1.0, -1.0))
     with pytest.raises(ValueError, match="iocp_margin"):
         cart_switcher(iocp_margin=-1.0)
+    with pytest.raises(ValueError, match="iocp_guard"):
+        cart_switcher(iocp_guard=float("nan"))
     plain, with_jb = cart_switcher(), cart_switcher(include_target_cost=True)
     outs = []
     for sw in (plain, with_jb):

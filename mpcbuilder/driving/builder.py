@@ -62,6 +62,7 @@ class MPCBuilder:
       include_target_cost: the iOCP also minimises the target's cost ``J_B``.
       iocp_margin: None or the margin the iOCP aims inside the target's constraints by
         (:class:`~mpcbuilder.switcher.Switcher`).
+      iocp_guard: None or the weight of ``O_prev``'s own violations in the iOCP's cost.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -85,6 +86,7 @@ class MPCBuilder:
         rho_growth: float | None = None,
         include_target_cost: bool = False,
         iocp_margin: float | None = None,
+        iocp_guard: float | None = None,
     ):
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
@@ -106,6 +108,7 @@ class MPCBuilder:
             rho_growth=rho_growth,
             include_target_cost=include_target_cost,
             iocp_margin=iocp_margin,
+            iocp_guard=iocp_guard,
         )
         self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()

@@ -65,6 +65,7 @@ def highway_builder(
     rho_growth: float | None = None,
     include_target_cost: bool = False,
     iocp_margin: float | None = None,
+    iocp_guard: float | None = None,
     n_slots: int = 6,
     **assigner_options: float,
 ) -> MPCBuilder:
@@ -79,7 +80,7 @@ def highway_builder(
       use_switcher: False gives the LVLM2MPC baseline (direct solve).
       n_max: iOCP step limit (0: reject at once, the no-iOCP ablation).
       rho: iOCP penalty coefficients.
-      rho_growth, include_target_cost, iocp_margin: the iOCP's options (see
+      rho_growth, include_target_cost, iocp_margin, iocp_guard: the iOCP's options (see
         :class:`MPCBuilder`).
       n_slots: surrounding-vehicle slots.
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
@@ -102,5 +103,6 @@ def highway_builder(
         rho_growth=rho_growth,
         include_target_cost=include_target_cost,
         iocp_margin=iocp_margin,
+        iocp_guard=iocp_guard,
         use_switcher=use_switcher,
     )
