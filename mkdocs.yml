@@ -62,6 +62,7 @@ nav:
       - A warm second start: compile_cache.md
   - Design notes:
       - What made the step fast on XLA:CPU: design/xla-cpu.md
+      - Why the iOCP assists less than in the paper: design/iocp.md
   - API reference:
       - mpcbuilder: api/mpcbuilder.md
       - mpcbuilder.primitives: api/mpcbuilder.primitives.md
