@@ -127,6 +127,18 @@ def all_metrics(
     return out + [""]
 
 
+def per_method(aggs: dict, conditions: Sequence[Condition], cells) -> list[str]:
+    """One table row per (condition, method) that has an aggregate: its name, then
+    ``cells(aggregate)``; and a blank line after the table."""
+    out = [
+        row(f"`{c.name}`", METHOD_NAMES[m], *cells(aggs[(c.name, m)]))
+        for c in conditions
+        for m in METHODS
+        if (c.name, m) in aggs
+    ]
+    return out + [""]
+
+
 def metric_choices(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
     """Where a definition of the metric matters: lane changes cut short by a crash, IDLE
     asked during a lane change, and cars whose lane the metric and the assigner disagree on.
@@ -163,25 +175,19 @@ def metric_choices(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
         ),
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for c in conditions:
-        for m in METHODS:
-            a = aggs.get((c.name, m))
-            if a is None:
-                continue
-            out.append(
-                row(
-                    f"`{c.name}`",
-                    METHOD_NAMES[m],
-                    cell(a["lane_changes_unfinished"]),
-                    cell(a["idle_in_lane_change"]),
-                    cell(a["idle_in_lane_change_unsafe"]),
-                    num(inf_if_none(a["idle_in_lane_change_min_gap_m"])),
-                    cell(a["membership_differs_steps"]),
-                    cell(a["membership_differs_decisions"]),
-                    cell(a["membership_verdict_differs_decisions"]),
-                )
-            )
-    return out + [""]
+    return out + per_method(
+        aggs,
+        conditions,
+        lambda a: (
+            cell(a["lane_changes_unfinished"]),
+            cell(a["idle_in_lane_change"]),
+            cell(a["idle_in_lane_change_unsafe"]),
+            num(inf_if_none(a["idle_in_lane_change_min_gap_m"])),
+            cell(a["membership_differs_steps"]),
+            cell(a["membership_differs_decisions"]),
+            cell(a["membership_verdict_differs_decisions"]),
+        ),
+    )
 
 
 def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
@@ -209,22 +215,14 @@ def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
         ),
         "|---|---|---:|---:|---:|---:|",
     ]
-    for c in conditions:
-        for m in METHODS:
-            a = aggs.get((c.name, m))
-            if a is None:
-                continue
-            out.append(
-                row(
-                    f"`{c.name}`",
-                    METHOD_NAMES[m],
-                    cell(a["min_front_gap_m"]),
-                    cell(a["min_ttc_s"]),
-                    cell(a["min_front_gap_iocp_m"]),
-                    cell(a["min_ttc_iocp_s"]),
-                )
-            )
-    return out + [""]
+    return out + per_method(
+        aggs,
+        conditions,
+        lambda a: tuple(
+            cell(a[k])
+            for k in ("min_front_gap_m", "min_ttc_s", "min_front_gap_iocp_m", "min_ttc_iocp_s")
+        ),
+    )
 
 
 def episodes(groups: dict, conditions: Sequence[Condition]) -> list[str]:
