@@ -109,11 +109,13 @@ def parse_args(argv=None):
     p.add_argument("--frame-every", type=int, default=2, help="render every n-th control step")
     p.add_argument("--out", default=None, help="output folder (default runs/demo-<time>)")
     p.add_argument(
-        "--no-warmup",
+        "--warmup",
         action="store_true",
-        help="compile structures when first met instead of before the episode "
-        "(the first steps of each new structure then show the compile time)",
+        help="prepare every control-step structure before driving, so that no step of the "
+        "episode compiles (default: each structure when first met, which with a warm "
+        "compile cache starts driving sooner)",
     )
+    p.add_argument("--no-warmup", action="store_true", help=argparse.SUPPRESS)  # the default
     cache = p.add_mutually_exclusive_group()
     cache.add_argument(
         "--compile-cache",
@@ -214,7 +216,7 @@ def _run(args, adapter, planner, out, render, vision) -> list[dict]:
     from mpcbuilder.driving.envs.render import annotate, plot_episode, write_animation
 
     builder = highway_builder(num_samples=args.samples)
-    if not args.no_warmup:
+    if args.warmup and not args.no_warmup:
         t0 = time.perf_counter()
         builder.reset(adapter.reset(args.seed))
         n = builder.warmup(adapter.observe())
