@@ -23,7 +23,7 @@ the request ended. Each ended request is then classified (first match wins):
     the gap was openable, the metric did not call it safe, and ``n_max`` steps of the iOCP
     did not open it.
 
-Run ``python -m benchmarks.iocp_trace --out results/iocp_trace`` (``--seeds``,
+Run ``python -m benchmarks.iocp_trace --out runs/iocp_trace`` (``--seeds``,
 ``--n-max``, ``--workers``); it writes ``requests.jsonl`` (one record per request, with
 its per-step trace) and ``iocp_trace.md`` (the classification table).
 """
@@ -256,7 +256,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--include-target-cost", action="store_true", help="add J_B (the prose's)")
     ap.add_argument("--iocp-margin", type=float, default=None, help="penalise g_B + margin")
     ap.add_argument("--iocp-guard", type=float, default=None, help="weight of O_prev's violations")
-    ap.add_argument("--out", type=Path, default=Path("results/iocp_trace"))
+    ap.add_argument("--out", type=Path, default=Path("runs/iocp_trace"))
     ap.add_argument(
         "--compare", type=Path, nargs=2, metavar=("BASE", "OTHER"), help="compare two runs' folders"
     )
