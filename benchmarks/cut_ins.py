@@ -70,25 +70,11 @@ class CutInCounter:
 def count_episode(seed: int, method: str, ahead_m: float = 30.0) -> dict[str, Any]:
     """One main-condition episode of ``method``; its cut-ins and outcome."""
     from benchmarks.experiment.conditions import CONDITIONS, episode_specs
-    from benchmarks.experiment.factories import (
-        make_adapter,
-        make_builder,
-        make_loop_config,
-        make_planner,
-    )
-    from mpcbuilder.driving.envs.episode import run_episode
+    from benchmarks.experiment.factories import run_spec_episode
 
     (spec,) = episode_specs([CONDITIONS["main"]], [seed], (method,))
-    adapter = make_adapter(spec)
     counter = CutInCounter(ahead_m)
-    log = run_episode(
-        adapter,
-        make_planner(spec),
-        make_builder(spec),
-        make_loop_config(spec),
-        seed,
-        on_step=counter,
-    )
+    log, _ = run_spec_episode(spec, on_step=counter)
     return {"seed": seed, "method": method, "cut_ins": counter.count, "crashed": log.crashed}
 
 

@@ -218,8 +218,7 @@ def trace_episode(
     the experiment's JSONL rows) come with the trace.
     """
     from benchmarks.experiment.conditions import CONDITIONS, episode_specs
-    from benchmarks.experiment.factories import make_adapter, make_loop_config, make_planner
-    from mpcbuilder.driving.envs.episode import run_episode
+    from benchmarks.experiment.factories import make_adapter, run_spec_episode
     from mpcbuilder.driving.envs.highway_setup import highway_builder
     from mpcbuilder.driving.envs.metrics import jsonable, summarize
 
@@ -229,7 +228,7 @@ def trace_episode(
     adapter = make_adapter(spec)
     composer = builder.composer
     tracer = Tracer(builder, seed, n_max, adapter.dt, composer.horizon * composer.dt)
-    log = run_episode(adapter, make_planner(spec), builder, make_loop_config(spec), seed)
+    log, _ = run_spec_episode(spec, builder=builder, adapter=adapter)
     obs = adapter.observe(image=False)
     metrics = summarize(log, obs.lane_centers, adapter.n_steps)
     return {

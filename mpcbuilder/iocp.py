@@ -33,6 +33,24 @@ def _tag(x: State, prefix: str) -> dict[str, Array]:
     return {prefix + k: v for k, v in x.items()}
 
 
+def _squared_violations(groups, w_g: Array, w_h: Array, margin: Array | None) -> Array:
+    """``Σ_groups w_g Σ max(0, g + margin)² + w_h Σ h²`` (``margin`` None: none).
+
+    Group by group (the same sums): the concatenated ``g`` of a composite batches into a
+    transposing (K, n_g) copy under MPPI's vmap, and XLA:CPU then leaves the stage kernel
+    unvectorised (the iOCP step took 2.8x the plain OCP's; now 1.6x).
+    """
+    total = jnp.zeros((), DTYPE)
+    for g, h in groups:
+        if g.size:
+            if margin is not None:  # aim inside the feasible set
+                g = g + margin
+            total = total + w_g * jnp.sum(jnp.maximum(g, 0.0) ** 2)
+        if h.size:
+            total = total + w_h * jnp.sum(h * h)
+    return total
+
+
 @pytree_dataclass
 class Intermediate(Primitive):
     """The iOCP's composite primitive; build it with :func:`iocp`.
@@ -110,28 +128,15 @@ class Intermediate(Primitive):
 
     def guard(self, s_a: Stage) -> Array:
         """``rho_prev (Σ max(0, g_A)² + ||h_A||²)``: the kept constraints as a cost too."""
-        total = jnp.zeros((), DTYPE)
-        for g, h in self.prev.constraint_groups(s_a):
-            if g.size:
-                total = total + jnp.sum(jnp.maximum(g, 0.0) ** 2)
-            if h.size:
-                total = total + jnp.sum(h * h)
-        return self.rho_prev * total
+        return _squared_violations(
+            self.prev.constraint_groups(s_a), self.rho_prev, self.rho_prev, None
+        )
 
     def penalty(self, s_b: Stage) -> Array:
         """``P_k = ρ_g Σ max(0, g_B)² + ρ_h ||h_B||²`` (Algorithm 1, line 7)."""
-        # Group by group (the same sums): the concatenated g_B of a composite batches into a
-        # transposing (K, n_g) copy under MPPI's vmap, and XLA:CPU then leaves the stage
-        # kernel unvectorised (the iOCP step took 2.8x the plain OCP's; now 1.6x).
-        total = jnp.zeros((), DTYPE)
-        for g, h in self.target.constraint_groups(s_b):
-            if g.size:
-                if self.margin_g is not None:  # aim inside the feasible set
-                    g = g + self.margin_g
-                total = total + self.rho_g * jnp.sum(jnp.maximum(g, 0.0) ** 2)
-            if h.size:
-                total = total + self.rho_h * jnp.sum(h * h)
-        return total
+        return _squared_violations(
+            self.target.constraint_groups(s_b), self.rho_g, self.rho_h, self.margin_g
+        )
 
     def cost(self, s: Stage) -> Array:
         s_a, s_b = self.split(s)

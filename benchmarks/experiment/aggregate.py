@@ -71,15 +71,16 @@ def worst(rows: Sequence[dict[str, Any]], field: str) -> tuple[float, int] | Non
     return min(found) if found else None
 
 
+def least(rows: Sequence[dict[str, Any]], field: str) -> float | None:
+    """The smallest finite ``field`` over the rows (:func:`worst` without the seed)."""
+    found = worst(rows, field)
+    return None if found is None else found[0]
+
+
 def optional_total(rows: Sequence[dict[str, Any]], field: str) -> int | None:
     """The total of ``field`` over the rows that have it; None when none has it."""
     values = [r[field] for r in rows if r.get(field) is not None]
     return int(sum(values)) if values else None
-
-
-def _min_or_none(rows: Sequence[dict[str, Any]], field: str) -> float | None:
-    values = [r[field] for r in rows if r.get(field) is not None]
-    return float(min(values)) if values else None
 
 
 def inf_if_none(x: float | None) -> float:
@@ -133,7 +134,7 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "compilations": total("compilations"),
         # keys added with issue #14's metric fixes; None for rows from older runs
         **{k: optional_total(rows, k) for k in LATER_COUNTS},
-        "idle_in_lane_change_min_gap_m": _min_or_none(rows, "idle_in_lane_change_min_gap_m"),
+        "idle_in_lane_change_min_gap_m": least(rows, "idle_in_lane_change_min_gap_m"),
         # near misses: the closest episode's figure and its seed (None: no such rows)
         **{k: worst(rows, k) for k in NEAR_MISS},
         "wall_s": float(sum(r["wall_s"] for r in rows)),

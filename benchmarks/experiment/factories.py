@@ -117,3 +117,38 @@ def make_loop_config(spec: EpisodeSpec) -> Any:
         image_for_planner=scenario_key(spec)[1],
         feasibility_menu=bool((spec.builder or {}).get("menu", False)),
     )
+
+
+def run_spec_episode(
+    spec: EpisodeSpec, builder: Any = None, on_step: Any = None, adapter: Any = None
+) -> Any:
+    """One episode of ``spec`` in this process with fresh pieces (no worker caching): for
+    measurement tools that watch an episode (``on_step``) or swap its builder.
+
+    Args:
+      spec: the episode.
+      builder: the MPC builder to use instead of :func:`make_builder`'s.
+      on_step: passed to :func:`~mpcbuilder.driving.envs.episode.run_episode`.
+      adapter: the scenario to use instead of a fresh :func:`make_adapter` one.
+
+    Returns:
+      ``(log, adapter)``: the episode's log and the adapter it ran in (still open).
+    """
+    from mpcbuilder.driving.envs.episode import run_episode
+
+    adapter = make_adapter(spec) if adapter is None else adapter
+    planner = make_planner(spec)
+    try:
+        log = run_episode(
+            adapter,
+            planner,
+            make_builder(spec) if builder is None else builder,
+            make_loop_config(spec),
+            spec.seed,
+            on_step=on_step,
+        )
+    finally:
+        close = getattr(planner, "close", None)
+        if close is not None:
+            close()
+    return log, adapter
