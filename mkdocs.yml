@@ -64,6 +64,7 @@ nav:
   - Design notes:
       - What made the step fast on XLA:CPU: design/xla-cpu.md
       - Why the iOCP assists less than in the paper: design/iocp.md
+      - highway-env's traffic in JAX: design/traffic.md
   - API reference:
       - mpcbuilder: api/mpcbuilder.md
       - mpcbuilder.primitives: api/mpcbuilder.primitives.md
@@ -72,4 +73,5 @@ nav:
       - mpcbuilder.testing: api/mpcbuilder.testing.md
       - mpcbuilder.driving: api/mpcbuilder.driving.md
       - mpcbuilder.driving.envs: api/mpcbuilder.driving.envs.md
+      - mpcbuilder.driving.traffic: api/mpcbuilder.driving.traffic.md
       - planner: api/planner.md

@@ -11,7 +11,9 @@ do cut in. This module counts it, from highway-env's own state: a *cut-in* is an
 controller is untouched.
 
 Run ``python -m benchmarks.cut_ins --workers 2`` (``--seeds``, ``--methods``,
-``--ahead``); it prints cut-ins per episode per method with a bootstrap 95 % interval.
+``--ahead``, ``--condition ego_seen`` for the scenario in which the NPCs see the ego as a
+follower with a target speed); it prints cut-ins per episode per method with a bootstrap
+95 % interval.
 """
 
 from __future__ import annotations
@@ -67,12 +69,14 @@ class CutInCounter:
         self._lanes = {vid: lane for vid, (lane, _) in now.items()}
 
 
-def count_episode(seed: int, method: str, ahead_m: float = 30.0) -> dict[str, Any]:
-    """One main-condition episode of ``method``; its cut-ins and outcome."""
+def count_episode(
+    seed: int, method: str, ahead_m: float = 30.0, condition: str = "main"
+) -> dict[str, Any]:
+    """One episode of ``method`` under ``condition``; its cut-ins and outcome."""
     from benchmarks.experiment.conditions import CONDITIONS, episode_specs
     from benchmarks.experiment.factories import run_spec_episode
 
-    (spec,) = episode_specs([CONDITIONS["main"]], [seed], (method,))
+    (spec,) = episode_specs([CONDITIONS[condition]], [seed], (method,))
     counter = CutInCounter(ahead_m)
     log, _ = run_spec_episode(spec, on_step=counter)
     return {"seed": seed, "method": method, "cut_ins": counter.count, "crashed": log.crashed}
@@ -87,8 +91,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--methods", nargs="*", default=["mpcbuilder", "direct", "pid"])
     ap.add_argument("--ahead", type=float, default=30.0, help="cut-in range ahead [m]")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument(
+        "--condition",
+        default="main",
+        choices=["main", "ego_seen"],
+        help="ego_seen: the NPCs see the ego as a follower with a target speed",
+    )
     args = ap.parse_args(argv)
-    jobs = [(s, m, args.ahead) for m in args.methods for s in args.seeds]
+    jobs = [(s, m, args.ahead, args.condition) for m in args.methods for s in args.seeds]
     if args.workers > 1:
         import multiprocessing as mp
 
@@ -96,7 +106,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             rows = pool.starmap(count_episode, jobs)
     else:
         rows = [count_episode(*j) for j in jobs]
-    print(f"cut-ins ahead of the ego (within {args.ahead:g} m), main condition")
+    print(f"cut-ins ahead of the ego (within {args.ahead:g} m), condition {args.condition}")
     print("| method | episodes | cut-ins | per episode, 95 % CI | episodes with any |")
     print("|---|---:|---:|---:|---:|")
     for m in args.methods:

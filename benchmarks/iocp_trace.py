@@ -255,6 +255,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--include-target-cost", action="store_true", help="add J_B (the prose's)")
     ap.add_argument("--iocp-margin", type=float, default=None, help="penalise g_B + margin")
     ap.add_argument("--iocp-guard", type=float, default=None, help="weight of O_prev's violations")
+    ap.add_argument(
+        "--algorithm2",
+        action="store_true",
+        help="Algorithm 2 as written: no lesser-evil rule (the highway builder's default has it)",
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/iocp_trace"))
     ap.add_argument(
         "--compare", type=Path, nargs=2, metavar=("BASE", "OTHER"), help="compare two runs' folders"
@@ -277,6 +282,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         options["iocp_margin"] = args.iocp_margin
     if args.iocp_guard is not None:
         options["iocp_guard"] = args.iocp_guard
+    if args.algorithm2:
+        options["lesser_evil"] = False
     jobs = [(s, args.n_max, args.max_steps, options) for s in args.seeds]
     if args.workers > 1:
         import multiprocessing as mp

@@ -50,6 +50,7 @@ from benchmarks.experiment.conditions import (  # noqa: E402
     Condition,
     PlannerChoice,
     episode_specs,
+    literal_part_condition,
     sweep_condition,
 )
 from benchmarks.experiment.runner import (  # noqa: E402
@@ -137,6 +138,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="add Table I's literal costs (one indicator per primitive, Euclidean "
         "distance) for the two MPC methods",
+    )
+    what.add_argument(
+        "--literal-parts",
+        nargs="*",
+        default=None,
+        metavar="PART",
+        help="add one condition per Table I form reverted alone, for LVLM-MPCBuilder "
+        "(default: all five: indicator shaping closing_speed time_gap euclidean)",
+    )
+    what.add_argument(
+        "--ego-seen",
+        action="store_true",
+        help="add the scenario in which the NPCs see the ego as a follower with a target speed",
+    )
+    what.add_argument(
+        "--algorithm2",
+        action="store_true",
+        help="add LVLM-MPCBuilder with Algorithm 2 as written (no lesser-evil rule)",
     )
     what.add_argument(
         "--feasibility-menu",
@@ -285,6 +304,14 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["no_iocp"])
     if args.literal:
         out.append(CONDITIONS["literal"])
+    if args.literal_parts is not None:
+        from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS
+
+        out += [literal_part_condition(p) for p in args.literal_parts or LITERAL_PARTS]
+    if args.ego_seen:
+        out.append(CONDITIONS["ego_seen"])
+    if args.algorithm2:
+        out.append(CONDITIONS["algorithm2"])
     if args.feasibility_menu:
         out.append(CONDITIONS["menu"])
     for r in sorted(set(args.recklessness_sweep or ())):

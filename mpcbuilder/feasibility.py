@@ -45,6 +45,12 @@ class Feasibility(NamedTuple):
         the check (a state of ``x(t)``, the previous inputs, ``u_prev``), ``-1`` if all
         are finite. Non-finite data is never feasible: NaN compares false with 0, so
         without this a NaN state would pass every constraint.
+      excess: how infeasible: the sum over the checked steps and every constraint of the
+        squared violation, ``sum max(0, g)^2 + max(0, |h| - h_tol)^2``; 0 when feasible,
+        inf for non-finite data. Comparable between two OCPs whose constraints share
+        units (the MPC Switcher's ``lesser_evil`` rule compares the target with
+        ``O_prev`` by it); a violation that one OCP has and the other has not always
+        adds to it.
     """
 
     feasible: Array
@@ -53,6 +59,7 @@ class Feasibility(NamedTuple):
     amount: Array
     per_step: Array
     nonfinite: Array = -1
+    excess: Array = 0.0
 
     def violation(self, ocp: OCP) -> Violation | None:
         """The structured reason, with constraint names, on the host (None if feasible).
@@ -117,7 +124,8 @@ def feasibility(
         per_step = jnp.full((n_steps,), -jnp.inf, DTYPE)
         step = jnp.where(all_finite, -1, 0)
         amount = jnp.where(all_finite, 0.0, jnp.nan).astype(DTYPE)
-        return Feasibility(all_finite, step, jnp.asarray(-1), amount, per_step, nonfinite)
+        excess = jnp.where(all_finite, 0.0, jnp.inf).astype(DTYPE)
+        return Feasibility(all_finite, step, jnp.asarray(-1), amount, per_step, nonfinite, excess)
     per_step = jnp.max(viol, axis=1)
     counted = jnp.arange(n_steps) <= ocp.horizon - 2
     # A NaN residual (from non-finite data, or a primitive's own NaN) is a violation too.
@@ -127,7 +135,10 @@ def feasibility(
     step = jnp.where(feasible, -1, first_bad)
     index = jnp.where(feasible | ~jnp.any(bad), -1, jnp.argmax(viol[jnp.maximum(step, 0)]))
     amount = jnp.where(feasible, 0.0, per_step[jnp.maximum(step, 0)])
-    return Feasibility(feasible, step, index, amount, per_step, nonfinite)
+    over = jnp.maximum(jnp.where(counted[:, None], viol, 0.0), 0.0)
+    excess = jnp.sum(jnp.square(jnp.where(jnp.isnan(over), jnp.inf, over)))
+    excess = jnp.where(all_finite, excess, jnp.inf)
+    return Feasibility(feasible, step, index, amount, per_step, nonfinite, excess)
 
 
 #: The compiled checks, one per OCP structure (``CACHE.compilations`` counts traces).

@@ -29,13 +29,20 @@ class Mode(enum.IntEnum):
     PREV = 2  # the previous OCP (the switch was rejected)
 
 
-def switch(feasible: Any, n_iocp: Any, n_max: Any) -> tuple[Any, Any]:
+def switch(feasible: Any, n_iocp: Any, n_max: Any, lesser: Any = False) -> tuple[Any, Any]:
     """Algorithm 2's decision. Works on Python values and on traced arrays.
+
+    Args:
+      feasible: the target passed the check.
+      n_iocp, n_max: consecutive iOCP count and its limit.
+      lesser: the target, though infeasible, is the lesser evil (``O_prev`` is infeasible
+        too, and more so): it is taken as if feasible. False is Algorithm 2.
 
     Returns:
       ``(mode, n_iocp_next)``; ``mode == Mode.PREV`` means the command is rejected.
     """
-    mode = jnp.where(feasible, Mode.TARGET, jnp.where(n_iocp < n_max, Mode.IOCP, Mode.PREV))
+    take = jnp.logical_or(feasible, lesser)
+    mode = jnp.where(take, Mode.TARGET, jnp.where(n_iocp < n_max, Mode.IOCP, Mode.PREV))
     return mode, jnp.where(mode == Mode.IOCP, n_iocp + 1, 0)
 
 
@@ -52,7 +59,9 @@ def prev_view(states: State) -> dict[str, Array]:
 class SwitchedStep(NamedTuple):
     """Outputs of one fused switcher step (device arrays).
 
-    ``path`` is the readout of the solved OCP's predicted states (None without one).
+    ``path`` is the readout of the solved OCP's predicted states (None without one);
+    ``prev_excess`` is ``O_prev``'s :attr:`~mpcbuilder.feasibility.Feasibility.excess`
+    under the same check (computed with ``lesser_evil`` only; 0 otherwise).
     """
 
     u: Array
@@ -62,6 +71,7 @@ class SwitchedStep(NamedTuple):
     path: Any
     cost: Array
     solver_state: Any
+    prev_excess: Array = 0.0
 
 
 SolverStep = Callable[[Any, OCP, Any, Mapping[str, Any]], tuple[Any, Any]]
@@ -81,9 +91,11 @@ def switched_step(
     n_iocp: Array,
     n_max: Array,
     x0: Mapping[str, Any],
+    pending: Any = True,
     *,
     readout: Readout | None = None,
     include_target_cost: bool = False,
+    lesser_evil: bool = False,
 ) -> SwitchedStep:
     """Feasibility check of ``target``, Algorithm 2, and the chosen solve (pure).
 
@@ -101,18 +113,31 @@ def switched_step(
       solver_state: carries the previous optimal inputs used by the feasibility check.
       n_iocp, n_max: consecutive iOCP count and its limit.
       x0: measured state.
+      pending: a switch is pending (``target`` is not ``O_prev``; traced). Only the
+        lesser-evil rule reads it.
       readout: maps the solved OCP's predicted states to ``path`` (for the iOCP, the
         states of its ``O_prev`` copy, :func:`prev_view`); its output must have one
         structure for all three OCPs. None: ``path`` is None.
       include_target_cost: the iOCP adds ``J_B`` (see :func:`~mpcbuilder.iocp.iocp`).
+      lesser_evil: also check ``O_prev``; while a switch is pending, an infeasible
+        target is taken at once when ``O_prev`` is infeasible too and the target's
+        :attr:`~mpcbuilder.feasibility.Feasibility.excess` is no larger (beyond
+        Algorithm 2, which keeps solving the iOCP, whose cost is ``O_prev``'s, from a
+        state that ``O_prev`` cannot keep safe either). With no switch pending,
+        Algorithm 2 is unchanged.
     """
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
+    lesser, prev_excess = False, jnp.zeros((), feas.amount.dtype)
+    if lesser_evil:
+        prev_feas = check_feasibility(prev, x0, solver_state.nominal, solver_state.u_prev)
+        prev_excess = prev_feas.excess
+        lesser = pending & ~prev_feas.feasible & (feas.excess <= prev_excess)
     weights = dict(rho) if isinstance(rho, Mapping) else {"rho": rho}
     rho = weights["rho"]
     if "growth" in weights:  # a growing penalty: rho_k = rho * growth ** n_iocp
         rho = rho * weights["growth"] ** n_iocp.astype(rho.dtype)
     extra = (weights.get("margin"), weights.get("guard"))
-    mode, n_next = switch(feas.feasible, n_iocp, n_max)
+    mode, n_next = switch(feas.feasible, n_iocp, n_max, lesser)
     # The branches rebuild their numbers from one vector: a branch's closed-over arrays
     # are operands of XLA's conditional, each materialised on its own (see _pytree.one_vector).
     # The iOCP is built inside its branch, from the same numbers as the other two.
@@ -138,7 +163,7 @@ def switched_step(
         return run
 
     u, path, cost, state = jax.lax.switch(mode, [branch(*c) for c in candidates])
-    return SwitchedStep(u, mode, n_next, feas, path, cost, state)
+    return SwitchedStep(u, mode, n_next, feas, path, cost, state, prev_excess)
 
 
 def direct_step(

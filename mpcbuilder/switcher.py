@@ -67,6 +67,8 @@ class SwitchResult(NamedTuple):
       iocp_steps: iOCP steps of this switch so far, this one included; on acceptance or
         rejection, how many it took (the state's count is then back at 0).
       feasible: the target (``prev`` when no switch was pending) passed the check.
+      lesser_evil: the target was taken although infeasible, because ``prev`` was more so
+        (only with ``Switcher(lesser_evil=True)``).
       violation: the structured reason it did not (None when feasible).
       feasibility: the check's arrays.
       path: the readout of the solved OCP's prediction (None without a readout).
@@ -80,13 +82,14 @@ class SwitchResult(NamedTuple):
     rejected: bool
     iocp_steps: int
     feasible: bool
+    lesser_evil: bool
     violation: Violation | None
     feasibility: Feasibility
     path: Any
     cost: Any
 
 
-_SHARED: dict[tuple[Any, bool, Any], StructureCache] = {}
+_SHARED: dict[tuple[Any, ...], StructureCache] = {}
 
 
 def _step_cache(
@@ -96,15 +99,20 @@ def _step_cache(
     size: int,
     shared: bool,
     include_target_cost: bool = False,
+    lesser_evil: bool = False,
 ) -> StructureCache:
-    key = (solve, direct, readout, include_target_cost)
+    key = (solve, direct, readout, include_target_cost, lesser_evil)
     if shared and key in _SHARED:
         return _SHARED[key]
     if direct:
         fn = functools.partial(direct_step, solve, readout=readout)
     else:
         fn = functools.partial(
-            switched_step, solve, readout=readout, include_target_cost=include_target_cost
+            switched_step,
+            solve,
+            readout=readout,
+            include_target_cost=include_target_cost,
+            lesser_evil=lesser_evil,
         )
     cache = StructureCache(fn, maxsize=size, name="switcher_step")
     if shared:
@@ -144,6 +152,12 @@ class Switcher:
         target's penalty can outweigh the constraints the iOCP keeps.
       include_target_cost: the iOCP also minimises ``J_B`` (the paper's prose; Algorithm 1
         has only ``J_A``); see :func:`~mpcbuilder.iocp.iocp`.
+      lesser_evil: False (default, Algorithm 2) or True: when the target is infeasible,
+        ``prev`` is checked too, and the target is taken at once if ``prev`` is infeasible
+        and the target's :attr:`~mpcbuilder.feasibility.Feasibility.excess` is no larger
+        (their constraints must share units). Algorithm 2 would keep solving the iOCP,
+        whose cost is ``prev``'s, from a state that ``prev`` itself cannot keep safe.
+        With no switch pending it changes nothing.
       readout: maps the solved OCP's predicted states to ``result.path`` (for the iOCP,
         its copy of ``O_prev``'s states, under ``O_prev``'s names); it must give one
         structure for all three OCPs. None (default): no path.
@@ -197,6 +211,7 @@ class Switcher:
         include_target_cost: bool = False,
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
+        lesser_evil: bool = False,
     ):
         if readout is not None and getattr(solver.params, "predict", True) is False:
             raise ValueError("a readout needs the solver's predicted trajectory: predict=True")
@@ -217,11 +232,18 @@ class Switcher:
             raise ValueError(f"iocp_guard must be a finite number >= 0, got {iocp_guard!r}")
         self.iocp_guard = None if iocp_guard is None else float(iocp_guard)
         self.include_target_cost = bool(include_target_cost)
+        self.lesser_evil = bool(lesser_evil)
         self.readout = readout
         self.direct = bool(direct)
         pure = type(solver).pure_step
         self._step = _step_cache(
-            pure, self.direct, readout, cache_size, share_cache, self.include_target_cost
+            pure,
+            self.direct,
+            readout,
+            cache_size,
+            share_cache,
+            self.include_target_cost,
+            self.lesser_evil,
         )
         # what the compiled step gets: the pair alone (the paper's iOCP), or with the options
         self._rho: Any = self.rho
@@ -278,7 +300,8 @@ class Switcher:
             out = self._step(params, target, state.solver, x0)
         else:
             n, n_max = np.int32(state.n_iocp), np.int32(self.n_max)
-            out = self._step(params, prev, target, self._rho, state.solver, n, n_max, x0)
+            pending = np.asarray(switching)
+            out = self._step(params, prev, target, self._rho, state.solver, n, n_max, x0, pending)
         u = np.asarray(out.u)  # the one host transfer that must wait for the solve
         mode = Mode(int(out.mode))
         feasible = bool(out.feasibility.feasible)
@@ -291,6 +314,10 @@ class Switcher:
             rejected=switching and mode is Mode.PREV,
             iocp_steps=n_next if mode is Mode.IOCP else state.n_iocp,
             feasible=feasible,
+            lesser_evil=self.lesser_evil
+            and not self.direct
+            and mode is Mode.TARGET
+            and not feasible,
             violation=None if feasible else out.feasibility.violation(target),
             feasibility=out.feasibility,
             path=out.path,

@@ -37,6 +37,7 @@ from benchmarks.experiment.conditions import (  # noqa: E402
     CONDITIONS,
     METHOD_NAMES,
     episode_specs,
+    literal_part_condition,
     sweep_condition,
 )
 from benchmarks.experiment.records import failure_record, load_records  # noqa: E402
@@ -49,6 +50,7 @@ from benchmarks.experiment.runner import (  # noqa: E402
 )
 from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP, SEEDS  # noqa: E402
 from benchmarks.experiment.stats import bootstrap_ci, wilson  # noqa: E402
+from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS  # noqa: E402
 from planner.hurried import DEFAULT_RECKLESSNESS  # noqa: E402
 
 SEEDS_UNDER_TEST = (100, 101)
@@ -436,6 +438,35 @@ def test_spec_keys_follow_the_resolved_settings():
     assert episode_specs([CONDITIONS["main"]], [100], max_steps=60)[0].key != main[0].key
     assert episode_specs([CONDITIONS["main"]], [101])[0].key != main[0].key
     assert set(DEFAULT_RECKLESSNESS.values()) <= set(RECKLESSNESS_SWEEP)
+
+
+def test_beyond_paper_conditions_change_only_the_episodes_they_concern():
+    keys = {s.method: s.key for s in episode_specs([CONDITIONS["main"]], [100])}
+    # The NPCs seeing the ego: a scenario change for the two MPC methods; LVLM2PID's ego
+    # has its own target speed already, so its episode is the main one.
+    seen = {s.method: s for s in episode_specs([CONDITIONS["ego_seen"]], [100])}
+    assert seen["pid"].key == keys["pid"] and seen["pid"].scenario is None
+    for m in ("mpcbuilder", "direct"):
+        assert seen[m].scenario == {"ego_target_speed": 30.0} and seen[m].key != keys[m]
+    # Algorithm 2 as written (no lesser-evil rule): the proposed method's builder only.
+    (alg2,) = episode_specs([CONDITIONS["algorithm2"]], [100])
+    assert alg2.builder["lesser_evil"] is False and alg2.key != keys["mpcbuilder"]
+    main = episode_specs([CONDITIONS["main"]], [100])
+    assert main[0].builder["lesser_evil"] is True and "lesser_evil" not in main[1].builder
+    # One Table I form reverted: the proposed method, a key of its own.
+    part = episode_specs([literal_part_condition("shaping")], [100])
+    assert [(s.method, s.builder["literal"]) for s in part] == [("mpcbuilder", ["shaping"])]
+    assert {s.key for s in part}.isdisjoint(keys.values())
+    with pytest.raises(ValueError, match="unknown literal part"):
+        literal_part_condition("shapping")
+    args = paper_table.parse_args(["--literal-parts", "--ego-seen", "--algorithm2"])
+    names = [c.name for c in paper_table.conditions_for(args)]
+    assert names == ["main"] + [f"literal_{p}" for p in LITERAL_PARTS] + [
+        "ego_seen",
+        "algorithm2",
+    ]
+    args = paper_table.parse_args(["--literal-parts", "euclidean"])
+    assert [c.name for c in paper_table.conditions_for(args)] == ["main", "literal_euclidean"]
 
 
 def test_full_flag_asks_for_every_ablation():

@@ -34,9 +34,15 @@ def test_near_miss_and_definition_tables_show_the_worst_case_and_dashes_for_old_
         "membership_differs_steps": 7,
         "membership_differs_decisions": 1,
         "membership_verdict_differs_decisions": 0,
+        "lesser_evil": 3,
+        "aborted": 1,
+        "abort_declined": None,
     }
     aggs = {("main", "mpcbuilder"): agg}
     lines = near_misses(aggs, [CONDITIONS["main"]])
-    assert "| `main` | LVLM-MPCBuilder | 1.30 (seed 101) | 0.27 (seed 121) | – | – |" in lines
+    assert (
+        "| `main` | LVLM-MPCBuilder | 1.30 (seed 101) | 0.27 (seed 121) | – | – | 3 | 1 | – |"
+        in lines
+    )
     lines = metric_choices(aggs, [CONDITIONS["main"]])
     assert "| `main` | LVLM-MPCBuilder | 2 | – | – | ∞ | 7 | 1 | 0 |" in lines

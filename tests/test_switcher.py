@@ -183,12 +183,14 @@ def test_builder_runs_on_the_shooting_solver_too():
     assert statuses[:4] == [SwitchStatus.ASSISTED] * 3 + [SwitchStatus.REJECTED]
 
 
-def test_lane_change_turning_infeasible_before_leaving_the_lane_is_aborted():
+@pytest.mark.parametrize("lesser_evil", [False, True])
+def test_lane_change_turning_infeasible_before_leaving_the_lane_is_aborted(lesser_evil):
     # Accepted (the fast car behind in lane 0 is 30 m back), then the car closes in at
     # 15 m/s: the lane change's own check fails while the ego is still in lane 1, so the
-    # builder switches back to keeping lane 1 and tells the planner.
+    # builder switches back to keeping lane 1 and tells the planner. Lane 1 is empty, so
+    # going back is feasible: the lesser-evil rule aborts too and declines nothing.
     sim = SceneSim([0, 4, 0, 25], [[-30, 0, 40, 0]])
-    b = make_builder()
+    b = make_builder(lesser_evil=lesser_evil)
     b.reset(sim.obs())
     u, rep = b.step(sim.obs(), Command.LANE_LEFT)
     assert rep.status is SwitchStatus.FEASIBLE and b.task.is_lane_change
@@ -198,7 +200,7 @@ def test_lane_change_turning_infeasible_before_leaving_the_lane_is_aborted():
         sim.step(u)
         if abs(sim.vehicles[0, 0] - sim.ego[0]) < 10.0:
             min_y_near = min(min_y_near, sim.ego[1])
-    assert b.stats.aborted == 1
+    assert b.stats.aborted == 1 and b.stats.abort_declined == 0
     assert b.task == Task.keep(1)
     assert b.feedback().status is SwitchStatus.REJECTED
     assert min_y_near > 2.5  # stayed in its lane while the car passed
@@ -403,3 +405,54 @@ def test_switcher_options_of_the_iocp_are_checked_and_compile_apart():
         assert res.mode is Mode.IOCP
         outs.append(float(res.cost))
     assert outs[0] != outs[1]  # J_B is in the second iOCP's cost
+
+
+# ----- the lesser-evil rule (beyond Algorithm 2) ----------------------------------------------
+def test_excess_is_the_sum_of_squared_worst_violations_over_the_checked_steps():
+    # zero force from v = 2: |v| - v_max = 2 - 1 = 1 at every step; checked: k = 0..H-2
+    feas = check_feasibility(cart(v_max=1.0), X0, np.zeros((H, 1)))
+    assert float(feas.excess) == pytest.approx(9 * 1.0**2)
+    feas = check_feasibility(cart(v_max=1.5), X0, np.zeros((H, 1)))
+    assert float(feas.excess) == pytest.approx(9 * 0.5**2)
+    assert float(check_feasibility(cart(), X0, np.zeros((H, 1))).excess) == 0.0
+    nan = check_feasibility(cart(), {"p": 0.0, "v": float("nan")}, np.zeros((H, 1)))
+    assert float(nan.excess) == np.inf
+
+
+@pytest.mark.parametrize(
+    "feasible, lesser, n, mode, n_next",
+    [
+        (False, True, 10, Mode.TARGET, 0),  # the lesser evil is taken like a feasible one
+        (False, False, 10, Mode.IOCP, 11),
+        (False, True, 50, Mode.TARGET, 0),
+        (True, False, 3, Mode.TARGET, 0),
+    ],
+)
+def test_switch_takes_the_lesser_evil(feasible, lesser, n, mode, n_next):
+    got_mode, got_n = switch(feasible, n, 50, lesser)
+    assert int(got_mode) == mode and int(got_n) == n_next
+
+
+def test_lesser_evil_takes_a_less_infeasible_target_when_prev_is_infeasible():
+    worse_prev, better = cart(v_max=1.0), cart(v_max=1.5)  # |v| = 2 breaks both
+    for rule, expected in ((False, Mode.IOCP), (True, Mode.TARGET)):
+        sw = cart_switcher(lesser_evil=rule)
+        res, state = sw.step(worse_prev, better, sw.init(cart()), X0)
+        assert res.mode is expected and not res.feasible
+        assert res.lesser_evil is rule and res.accepted is rule
+        assert state.n_iocp == (0 if rule else 1)
+    sw = cart_switcher(lesser_evil=True)
+    # as infeasible as prev (its own goal, the same violations): no worse, so taken
+    res, _ = sw.step(worse_prev, cart(goal=-1.0, v_max=1.0), sw.init(cart()), X0)
+    assert res.mode is Mode.TARGET and res.lesser_evil
+    # a more infeasible target, or an infeasible one from a feasible prev: the iOCP as usual
+    for prev, target in ((better, worse_prev), (cart(), better)):
+        res, _ = sw.step(prev, target, sw.init(cart()), X0)
+        assert res.mode is Mode.IOCP and not res.lesser_evil
+    # no switch pending: Algorithm 2 as it is, iOCP(prev, prev)
+    res, _ = sw.step(worse_prev, None, sw.init(cart()), X0)
+    assert res.mode is Mode.IOCP and not res.lesser_evil
+    # direct mode never reports it, whatever it solves
+    direct = cart_switcher(direct=True, lesser_evil=True)
+    res, _ = direct.step(worse_prev, better, direct.init(cart()), X0)
+    assert res.mode is Mode.TARGET and not res.lesser_evil

@@ -57,6 +57,8 @@ LATER_COUNTS = (
     "membership_differs_decisions",
     "membership_verdict_differs_decisions",
 )
+#: MPC Builder's switches beyond Algorithm 2 (the lesser-evil rule) and its aborts.
+SWITCH_COUNTS = ("lesser_evil", "aborted", "abort_declined")
 
 
 #: Per-episode minima shown as near misses: whole episode and over the iOCP's steps.
@@ -133,7 +135,7 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "latency_p99": float(np.max(p99)) if p99 else math.nan,
         "compilations": total("compilations"),
         # keys added with issue #14's metric fixes; None for rows from older runs
-        **{k: optional_total(rows, k) for k in LATER_COUNTS},
+        **{k: optional_total(rows, k) for k in LATER_COUNTS + SWITCH_COUNTS},
         "idle_in_lane_change_min_gap_m": least(rows, "idle_in_lane_change_min_gap_m"),
         # near misses: the closest episode's figure and its seed (None: no such rows)
         **{k: worst(rows, k) for k in NEAR_MISS},

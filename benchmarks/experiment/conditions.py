@@ -73,7 +73,14 @@ class Condition:
       recklessness: the offline planner's probability of ignoring a too-small gap; None
         takes its default for ``safety_instruction``.
       n_max: iOCP step limit of LVLM-MPCBuilder (0: reject infeasible switches at once).
-      literal: Table I's literal costs (one indicator per primitive, Euclidean distance).
+      literal: Table I's literal costs: True for all five forms, or a tuple of the parts
+        of :data:`~mpcbuilder.driving.envs.highway_setup.LITERAL_PARTS` to revert alone.
+      lesser_evil: LVLM-MPCBuilder takes an infeasible lane change when keeping the lane is
+        infeasible too and no less so, and aborts alike (beyond Algorithm 2; on by
+        default, off in the ``algorithm2`` condition).
+      ego_target_speed: the NPCs see the ego as a follower with this target speed
+        (:class:`~mpcbuilder.driving.envs.highway_config.HighwayConfig`); None: as
+        highway-env ships.
       feasibility_menu: MPC Builder checks every command before each decision and the
         planner sees the verdicts (beyond the paper; LVLM-MPCBuilder only).
     """
@@ -84,8 +91,10 @@ class Condition:
     safety_instruction: bool = True
     recklessness: float | None = None
     n_max: int = 50
-    literal: bool = False
+    literal: bool | tuple[str, ...] = False
     feasibility_menu: bool = False
+    lesser_evil: bool = True
+    ego_target_speed: float | None = None
 
 
 #: The paper's main setting (Table II).
@@ -115,7 +124,40 @@ MENU = Condition(
     feasibility_menu=True,
 )
 
-CONDITIONS: dict[str, Condition] = {c.name: c for c in (MAIN, NO_SAFETY, NO_IOCP, LITERAL, MENU)}
+#: Beyond the paper: the NPCs see the ego as what it is, a follower with a target speed
+#: (the MPC methods' reference, 30 m/s), so MOBIL may cut in ahead of it as it does ahead
+#: of LVLM2PID's ego (issue #14; see HighwayConfig.ego_target_speed).
+EGO_SEEN = Condition(
+    "ego_seen",
+    "the NPCs see the ego as a follower with a target speed (beyond the paper)",
+    ego_target_speed=30.0,
+)
+#: The paper's Algorithm 2 as written: without the lesser-evil rule (see MPCBuilder's
+#: ``lesser_evil``), which the other conditions use.
+ALGORITHM2 = Condition(
+    "algorithm2",
+    "LVLM-MPCBuilder with Algorithm 2 as written (no lesser-evil rule)",
+    methods=("mpcbuilder",),
+    lesser_evil=False,
+)
+
+CONDITIONS: dict[str, Condition] = {
+    c.name: c for c in (MAIN, NO_SAFETY, NO_IOCP, LITERAL, MENU, EGO_SEEN, ALGORITHM2)
+}
+
+
+def literal_part_condition(part: str) -> Condition:
+    """The tuned configuration with one Table I form reverted (``literal_<part>``)."""
+    from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS
+
+    if part not in LITERAL_PARTS:
+        raise ValueError(f"unknown literal part {part!r}; choose from {list(LITERAL_PARTS)}")
+    return Condition(
+        f"literal_{part}",
+        f"Table I's literal form for {part} only (LVLM-MPCBuilder)",
+        methods=("mpcbuilder",),
+        literal=(part,),
+    )
 
 
 def sweep_condition(recklessness: float) -> Condition:
@@ -183,6 +225,7 @@ class EpisodeSpec:
       api_key_env: the env var holding the API key (not part of the key).
       local: ``local``: the server's speed settings (``gguf``, ``threads``, ``n_ctx``;
         the key has the model's name and file name instead).
+      scenario: ``HighwayConfig`` fields that differ from the paper's scenario (None: none).
     """
 
     condition: str
@@ -194,10 +237,11 @@ class EpisodeSpec:
     record_dir: str | None = None
     api_key_env: str = "OPENAI_API_KEY"
     local: dict[str, Any] | None = None
+    scenario: dict[str, Any] | None = None
 
     def identity(self) -> dict[str, Any]:
         """Everything that determines the episode's outcome."""
-        return {
+        out = {
             "protocol": PROTOCOL_VERSION,
             "method": self.method,
             "seed": self.seed,
@@ -210,6 +254,9 @@ class EpisodeSpec:
                 "pid_record_frequency": PID_RECORD_FREQUENCY,
             },
         }
+        if self.scenario:  # only when set: the paper scenario's keys stay as they were
+            out["scenario"] = self.scenario
+        return out
 
     @property
     def key(self) -> str:
@@ -284,10 +331,11 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
     """The MPC builder's settings (None for the PID baseline)."""
     if method == "pid":
         return None
+    literal = condition.literal
     out: dict[str, Any] = {
         "use_switcher": method == "mpcbuilder",
         "num_samples": int(num_samples),
-        "literal": bool(condition.literal),
+        "literal": literal if isinstance(literal, bool) else sorted(literal),
     }
     if method == "mpcbuilder":
         # Without the switcher the iOCP limit is never read: leaving it out lets a
@@ -295,6 +343,7 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         out["n_max"] = int(condition.n_max)
         if condition.feasibility_menu:  # only when on: the paper's keys stay as they were
             out["menu"] = True
+        out["lesser_evil"] = bool(condition.lesser_evil)
     return out
 
 
@@ -337,9 +386,21 @@ def episode_specs(
                         else None,
                         api_key_env=choice.api_key_env,
                         local=_local_settings(choice),
+                        scenario=scenario_identity(condition, method),
                     )
                 )
     return specs
+
+
+def scenario_identity(condition: Condition, method: str) -> dict[str, Any] | None:
+    """The scenario's departures from the paper's (None: the paper's scenario).
+
+    LVLM2PID's ego (an ``MDPVehicle``) has its own target speed, which the NPCs already
+    see: ``ego_target_speed`` changes nothing there, so its episodes are the paper's.
+    """
+    if condition.ego_target_speed is None or method == "pid":
+        return None
+    return {"ego_target_speed": float(condition.ego_target_speed)}
 
 
 def _local_settings(choice: PlannerChoice) -> dict[str, Any] | None:

@@ -19,23 +19,24 @@ from benchmarks.experiment.conditions import (
 )
 
 
-def scenario_key(spec: EpisodeSpec) -> tuple[bool, bool]:
-    """Which adapter the episode needs: ``(discrete, render)``."""
+def scenario_key(spec: EpisodeSpec) -> tuple[Any, ...]:
+    """Which adapter the episode needs: ``(discrete, render, scenario departures)``."""
     render = spec.planner["kind"] != "offline" and bool(spec.planner.get("vision"))
-    return spec.method == "pid", render
+    return spec.method == "pid", render, tuple(sorted((spec.scenario or {}).items()))
 
 
 def make_adapter(spec: EpisodeSpec) -> Any:
     """The highway scenario for ``spec`` (paper defaults; PID: meta-actions at 20 Hz)."""
     from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
 
-    discrete, render = scenario_key(spec)
+    discrete, render, _ = scenario_key(spec)
+    extra = dict(spec.scenario or {})
     if discrete:
         config = HighwayConfig(
-            discrete=True, discrete_frequency=PID_RECORD_FREQUENCY, render=render
+            discrete=True, discrete_frequency=PID_RECORD_FREQUENCY, render=render, **extra
         )
     else:
-        config = HighwayConfig(render=render)
+        config = HighwayConfig(render=render, **extra)
     return HighwayAdapter(config)
 
 
@@ -53,9 +54,10 @@ def make_builder(spec: EpisodeSpec) -> Any:
     b = spec.builder
     return highway_builder(
         num_samples=b["num_samples"],
-        literal=b["literal"],
+        literal=b["literal"] if isinstance(b["literal"], bool) else tuple(b["literal"]),
         use_switcher=b["use_switcher"],
         n_max=b.get("n_max", 50),
+        lesser_evil=b.get("lesser_evil", False),  # rows from before the rule ran without it
     )
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from benchmarks.experiment.aggregate import inf_if_none
+from benchmarks.experiment.aggregate import SWITCH_COUNTS, inf_if_none
 from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, Condition
 from benchmarks.experiment.markdown import frac, mean_ci, num, pct, pct_ci, row
 
@@ -202,8 +202,11 @@ def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
         "",
         "Smallest bumper gap to the leader in the ego's own lane and smallest time-to-"
         "collision to it (while closing), over all episodes, with the seed; then the same "
-        "over the control steps in which MPC Builder solved the iOCP. – : never (no iOCP "
-        "step, never closing in), or rows from a run before these figures existed.",
+        "over the control steps in which MPC Builder solved the iOCP. *Lesser evil*: lane "
+        "changes MPC Builder took although infeasible, keeping the lane being no less so; "
+        "*aborts*: lane changes it called back before the ego left its lane, and "
+        "*declined*: steps where it did not, going back being no better. – : never (no "
+        "iOCP step, never closing in), or rows from a run before these figures existed.",
         "",
         row(
             "condition",
@@ -212,15 +215,21 @@ def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
             "min TTC [s]",
             "min gap, iOCP steps [m]",
             "min TTC, iOCP steps [s]",
+            "lesser evil",
+            "aborts",
+            "declined",
         ),
-        "|---|---|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     return out + per_method(
         aggs,
         conditions,
-        lambda a: tuple(
-            cell(a[k])
-            for k in ("min_front_gap_m", "min_ttc_s", "min_front_gap_iocp_m", "min_ttc_iocp_s")
+        lambda a: (
+            tuple(
+                cell(a[k])
+                for k in ("min_front_gap_m", "min_ttc_s", "min_front_gap_iocp_m", "min_ttc_iocp_s")
+            )
+            + tuple("–" if a[k] is None else str(a[k]) for k in SWITCH_COUNTS)
         ),
     )
 

@@ -24,6 +24,7 @@ from mpcbuilder.driving.menu import MenuEntry, Verdict, check_all
 from mpcbuilder.driving.scene import Observation
 from mpcbuilder.driving.step_report import LANE_REACHED, BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
+from mpcbuilder.feasibility import check_feasibility
 from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
@@ -63,6 +64,10 @@ class MPCBuilder:
       iocp_margin: None or the margin the iOCP aims inside the target's constraints by
         (:class:`~mpcbuilder.switcher.Switcher`).
       iocp_guard: None or the weight of ``O_prev``'s own violations in the iOCP's cost.
+      lesser_evil: an infeasible lane change is taken when keeping the lane is infeasible
+        too and no less so (:class:`~mpcbuilder.switcher.Switcher`), and, consistently, a
+        lane change that turns infeasible is aborted only when keeping the origin lane is
+        feasible or less infeasible than going on.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -87,6 +92,7 @@ class MPCBuilder:
         include_target_cost: bool = False,
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
+        lesser_evil: bool = False,
     ):
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
@@ -109,6 +115,7 @@ class MPCBuilder:
             include_target_cost=include_target_cost,
             iocp_margin=iocp_margin,
             iocp_guard=iocp_guard,
+            lesser_evil=lesser_evil,
         )
         self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()
@@ -302,13 +309,17 @@ class MPCBuilder:
             prev_ocp = self.composer(self.assigner.assign(self._task, obs))
         else:
             prev_ocp = target_ocp
+        before = self._state
         res, self._state = self.switcher.step(
             prev_ocp, target_ocp if switching else None, self._state, x0
         )
         u, violation = res.u, res.violation
         status = self._advance(res)
         if not res.feasible and not switching and self._executing_lane_change(obs):
-            self._abort(violation)
+            if self._going_back_is_worse(res, obs, x0, before):
+                self.stats.abort_declined += 1
+            else:
+                self._abort(violation)
         if self._task.is_lane_change and self._reached(self._task, obs):
             self.stats.completed += 1
             self._task = self._target = Task.keep(self._task.lane)
@@ -332,7 +343,9 @@ class MPCBuilder:
         switching, steps, violation = res.switching, res.iocp_steps, res.violation
         if res.mode is Mode.TARGET:  # always, in direct mode
             if switching and self._target.is_lane_change:
-                if steps:
+                if res.lesser_evil:
+                    self.stats.lesser_evil += 1
+                elif steps:
                     self.stats.assisted += 1
                 else:
                     self.stats.accepted_directly += 1
@@ -363,6 +376,20 @@ class MPCBuilder:
             and self._target == task
             and obs.ego_lane == task.origin
         )
+
+    def _going_back_is_worse(
+        self, res: SwitchResult, obs: Observation, x0: dict, before: SwitcherState
+    ) -> bool:
+        """With ``lesser_evil``: keeping the origin lane fails the same check (the inputs
+        the lane change was checked with) by no less than the lane change does. (The
+        switch into a lane change is taken when it is no worse than keeping the lane, and
+        the abort only when going back is strictly better, so the two never alternate.)"""
+        if not self.switcher.lesser_evil:
+            return False
+        keep = self.composer(self.assigner.assign(Task.keep(self._task.origin), obs))
+        solver = before.solver
+        back = check_feasibility(keep, x0, solver.nominal, solver.u_prev)
+        return not bool(back.feasible) and float(back.excess) >= float(res.feasibility.excess)
 
     def _abort(self, violation: Violation | None) -> None:
         """The lane change being executed turned infeasible (a car closing in the target

@@ -53,6 +53,10 @@ class BuilderStats:
     refused: int = 0  # no such lane
     completed: int = 0
     aborted: int = 0  # accepted, then infeasible before the ego left its lane
+    # lesser_evil only: an infeasible lane change taken because keeping the lane was worse,
+    # and an abort not made because going back was worse than going on
+    lesser_evil: int = 0
+    abort_declined: int = 0
     # IDLE requested while a lane change was in progress: resolved as "keep the target
     # lane", which, once switched to, drops LaneChange's gap constraints and the abort path
     # for the rest of the manoeuvre (counted, not changed: issue #14, item 5).

@@ -47,6 +47,12 @@ class HighwayConfig:
       ego_speed: ego initial speed [m/s] (25).
       ego_spacing: spacing factor between the last car behind and the ego, in highway-env's
         ``create_random`` units; None (default) uses the traffic's own ``1 / density``.
+      ego_target_speed: None (default, highway-env as shipped) or a speed [m/s] that the
+        NPCs' IDM and MOBIL take as the ego's target speed when they predict how it would
+        follow them. A continuous-action ego is a plain ``Vehicle`` with none: IDM then
+        divides by ``not_zero(0) = 0.01`` and predicts a braking of order -1e13 m/s^2, so
+        MOBIL never finds it safe to cut in ahead of the ego. A discrete-action ego
+        (``MDPVehicle``) has its own commanded target speed, which is kept.
       initial_lane: the ego's lane at reset, None for random.
       perception_range: vehicles farther than this (Euclidean, centre to centre) from the
         ego are left out of the observation [m] (200, highway-env's own range).
@@ -78,6 +84,7 @@ class HighwayConfig:
     out_of_range: str = "clip"
     ego_speed: float = 25.0
     ego_spacing: float | None = None
+    ego_target_speed: float | None = None
     initial_lane: int | None = None
     perception_range: float = 200.0
     offroad_terminal: bool = True
@@ -105,6 +112,10 @@ class HighwayConfig:
             raise ValueError(f"out_of_range must be 'clip' or 'raise', got {self.out_of_range!r}")
         if self.image_in_observation and not self.render:
             raise ValueError("image_in_observation needs render=True")
+        if self.ego_target_speed is not None and not (
+            math.isfinite(self.ego_target_speed) and self.ego_target_speed > 0
+        ):
+            raise ValueError(f"ego_target_speed must be > 0 m/s, got {self.ego_target_speed!r}")
         if self.initial_lane is not None and not 0 <= self.initial_lane < self.lanes:
             raise ValueError(f"initial_lane {self.initial_lane} is not a lane")
         for name in ("acceleration_range", "steering_range"):
@@ -171,4 +182,5 @@ class HighwayConfig:
             "vehicles_behind": self.n_behind,
             "ego_speed": self.ego_speed,
             "ego_spacing": self.ego_spacing if self.ego_spacing is not None else 1 / self.density,
+            "ego_target_speed": self.ego_target_speed,
         }

@@ -83,7 +83,9 @@ class TrafficAroundEgoEnv(HighwayEnv):
     @classmethod
     def default_config(cls) -> dict:
         config = super().default_config()
-        config.update({"vehicles_behind": 0, "ego_speed": 25.0, "ego_spacing": 1.0})
+        config.update(
+            {"vehicles_behind": 0, "ego_speed": 25.0, "ego_spacing": 1.0, "ego_target_speed": None}
+        )
         return config
 
     def __init__(
@@ -126,6 +128,11 @@ class TrafficAroundEgoEnv(HighwayEnv):
             spacing=self.config["ego_spacing"],
         )
         ego = self.action_type.vehicle_class(self.road, base.position, base.heading, base.speed)
+        seen_as = self.config.get("ego_target_speed")
+        if seen_as is not None and not hasattr(ego, "target_speed"):
+            # what IDM's getattr(ego, "target_speed", 0) reads when an NPC's MOBIL asks how
+            # the ego would brake behind it (see HighwayConfig.ego_target_speed)
+            ego.target_speed = float(seen_as)
         self.controlled_vehicles = [ego]
         self.road.vehicles.insert(0, ego)
         for _ in range(self.config["vehicles_count"] - n_behind):

@@ -1,21 +1,26 @@
 """MPC Builder configured for the paper's highway scenario.
 
 Everything here is built from the public pieces (primitives, :class:`Penalty`,
-:class:`HighwayAssigner`, :class:`Composer`); nothing is reachable only from here. Two
-departures from the literal Table I forms, both measured in
-``../shared/notes/closed_loop_findings.md`` and both switchable for ablations:
+:class:`HighwayAssigner`, :class:`Composer`); nothing is reachable only from here. The
+tuned configuration departs from Table I's literal forms in five places
+(:data:`LITERAL_PARTS`), each revertible alone for ablations (``literal=("shaping",)``)
+and measured in ``docs/results/`` (first found in ``../shared/notes/closed_loop_findings.md``):
 
-* ``Penalty(quadratic=shaping)``: a small ``max(0, g)^2`` term beside MPPI's indicator, so
+* ``Penalty(count="each")``: MPPI's indicator counts each violated entry, not one per
+  primitive, so a sample violating two gaps pays more than one violating one;
+* ``Penalty(quadratic=shaping)``: a small ``max(0, g)^2`` term beside the indicator, so
   that once a violation is unavoidable inside the 1 s horizon the samples are still ordered
-  by how much they violate (with the indicator only, every sample pays the same μ).
-* ``AdaptiveCruise(brake_decel=4)``: the ACC safety distance grows with the closing speed.
-
-The surrounding-vehicle primitive uses the keep-out ellipse (Euclidean distance cannot
-both prevent contact and allow a car in the next lane; see
-:class:`~mpcbuilder.primitives.SurroundingVehicles`).
+  by how much they violate (with the indicator only, every sample pays the same μ);
+* ``AdaptiveCruise(brake_decel=4)``: the ACC safety distance grows with the closing speed;
+* ``AdaptiveCruise(d_acc=10, time_gap=1)``: the ACC gap grows with speed (Table I: 20 m);
+* ``SurroundingVehicles(shape="ellipse")``: a keep-out ellipse (Euclidean distance cannot
+  both prevent contact and allow a car in the next lane; see
+  :class:`~mpcbuilder.primitives.SurroundingVehicles`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Collection
 
 from mpcbuilder.driving.assigner import HighwayAssigner
 from mpcbuilder.driving.builder import MPCBuilder
@@ -28,8 +33,32 @@ from mpcbuilder.solvers.mppi import MPPI, NOISE_STD
 HIGHWAY_SPEED = 30.0
 
 
+#: Table I's forms the tuned configuration departs from, each revertible alone:
+#: ``indicator`` (one violation indicator per primitive instead of one per violated
+#: entry), ``shaping`` (no ``max(0, g)^2`` ordering term), ``closing_speed`` (the ACC's
+#: safety distance without the closing-speed margin), ``time_gap`` (the ACC's 20 m gap
+#: instead of ``10 m + 1 s * v``), ``euclidean`` (the surrounding vehicles' Euclidean
+#: distance instead of the keep-out ellipse).
+LITERAL_PARTS = ("indicator", "shaping", "closing_speed", "time_gap", "euclidean")
+
+
+def literal_parts(literal: bool | Collection[str]) -> frozenset[str]:
+    """The Table I forms taken literally: all for True, none for False, else those named.
+
+    Raises:
+      ValueError: a name not in :data:`LITERAL_PARTS`.
+    """
+    if isinstance(literal, bool):
+        return frozenset(LITERAL_PARTS if literal else ())
+    parts = frozenset(literal)
+    unknown = sorted(parts - set(LITERAL_PARTS))
+    if unknown:
+        raise ValueError(f"unknown literal parts {unknown}; choose from {list(LITERAL_PARTS)}")
+    return parts
+
+
 def highway_assigner(
-    literal: bool = False,
+    literal: bool | Collection[str] = False,
     n_slots: int = 6,
     v_ref: float = HIGHWAY_SPEED,
     d_acc: float = 10.0,
@@ -38,19 +67,24 @@ def highway_assigner(
     """The Section V-A assigner with the highway loop's primitive settings.
 
     Args:
-      literal: use Table I's forms exactly (Euclidean PV distance, no closing-speed margin).
+      literal: Table I's forms: True for all of them (Euclidean PV distance, no
+        closing-speed margin, the 20 m ACC gap), or the :data:`LITERAL_PARTS` to revert.
       n_slots: surrounding-vehicle slots (paper: 6).
       v_ref: constant-speed reference [m/s].
       d_acc, time_gap: ACC target gap ``d_acc + time_gap * v`` (literal: 20 m, 0 s).
     """
+    parts = literal_parts(literal)
+    gap = "time_gap" in parts
     return HighwayAssigner(
         constant_speed=ConstantSpeed(v_ref=v_ref),
         adaptive_cruise=AdaptiveCruise(
-            brake_decel=float("inf") if literal else 4.0,
-            d_acc=20.0 if literal else d_acc,
-            time_gap=0.0 if literal else time_gap,
+            brake_decel=float("inf") if "closing_speed" in parts else 4.0,
+            d_acc=20.0 if gap else d_acc,
+            time_gap=0.0 if gap else time_gap,
         ),
-        vehicles=SurroundingVehicles(n_slots=n_slots, shape="euclidean" if literal else "ellipse"),
+        vehicles=SurroundingVehicles(
+            n_slots=n_slots, shape="euclidean" if "euclidean" in parts else "ellipse"
+        ),
     )
 
 
@@ -58,7 +92,7 @@ def highway_builder(
     num_samples: int = 1024,
     temperature: float = 10.0,
     shaping: float = 1.0,
-    literal: bool = False,
+    literal: bool | Collection[str] = False,
     use_switcher: bool = True,
     n_max: int = 50,
     rho: tuple[float, float] = (3.0, 3.0),
@@ -66,6 +100,7 @@ def highway_builder(
     include_target_cost: bool = False,
     iocp_margin: float | None = None,
     iocp_guard: float | None = None,
+    lesser_evil: bool = True,
     n_slots: int = 6,
     **assigner_options: float,
 ) -> MPCBuilder:
@@ -75,18 +110,27 @@ def highway_builder(
       num_samples: MPPI's K.
       temperature: MPPI's λ.
       shaping: weight of the quadratic constraint shaping (0 with ``literal``).
-      literal: Table I's literal costs and constraints: one indicator per primitive
-        (``Penalty(count="primitive")``), no shaping.
+      literal: Table I's literal costs and constraints: True for all of
+        :data:`LITERAL_PARTS` (one indicator per primitive, ``Penalty(count="primitive")``,
+        no shaping, and the assigner's literal forms), or the parts to revert alone.
       use_switcher: False gives the LVLM2MPC baseline (direct solve).
       n_max: iOCP step limit (0: reject at once, the no-iOCP ablation).
       rho: iOCP penalty coefficients.
       rho_growth, include_target_cost, iocp_margin, iocp_guard: the iOCP's options (see
         :class:`MPCBuilder`).
+      lesser_evil: the switcher's lesser-evil rule, on by default here (a departure from
+        Algorithm 2, see :class:`MPCBuilder`): without it, a lane change out of a lane
+        whose leader is too close is refused for the very constraint it would escape,
+        and the iOCP brakes behind that leader until the gap is all but closed
+        (``docs/design/iocp.md``).
       n_slots: surrounding-vehicle slots.
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
     """
-    # literal: Table I as written, one indicator per primitive and no shaping
-    penalty = Penalty(quadratic=0.0, count="primitive") if literal else Penalty(quadratic=shaping)
+    parts = literal_parts(literal)
+    penalty = Penalty(
+        quadratic=0.0 if "shaping" in parts else shaping,
+        count="primitive" if "indicator" in parts else "each",
+    )
     return MPCBuilder(
         # The highway's input space, bounds and noise, explicitly (the generic defaults
         # derive the same values from the bicycle; this keeps the loop independent of them).
@@ -104,5 +148,6 @@ def highway_builder(
         include_target_cost=include_target_cost,
         iocp_margin=iocp_margin,
         iocp_guard=iocp_guard,
+        lesser_evil=lesser_evil,
         use_switcher=use_switcher,
     )

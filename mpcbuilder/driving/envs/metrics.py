@@ -277,6 +277,8 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         "rejected": int(stats.get("rejected", 0)),
         "refused": int(stats.get("refused", 0)),
         "aborted": int(stats.get("aborted", 0)),
+        "lesser_evil": int(stats.get("lesser_evil", 0)),
+        "abort_declined": int(stats.get("abort_declined", 0)),
         "min_front_gap_m": float(np.min(own_front)) if own_front.size else math.inf,
         "min_ttc_s": float(np.min(arr["ttc"])) if arr["ttc"].size else math.inf,
         # near misses while MPC Builder's iOCP steers (status 1), own lane's leader

@@ -1,0 +1,87 @@
+"""The highway configuration's departures from Table I, each revertible alone, and the
+scenario in which the NPCs see the ego as a follower with a target speed."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mpcbuilder.driving.envs.highway_setup import (
+    LITERAL_PARTS,
+    highway_builder,
+    literal_parts,
+)
+
+
+def forms(builder):
+    """What each of the five Table I departures is set to in ``builder``."""
+    pen = builder.solver.params.penalty
+    acc = builder.assigner.adaptive_cruise
+    return {
+        "indicator": pen.count,
+        "shaping": float(pen.quadratic),
+        "closing_speed": float(acc.brake_decel),
+        "time_gap": (float(acc.d_acc), float(acc.time_gap)),
+        "euclidean": builder.assigner.vehicles.shape,
+    }
+
+
+TUNED = {
+    "indicator": "each",
+    "shaping": 1.0,
+    "closing_speed": 4.0,
+    "time_gap": (10.0, 1.0),
+    "euclidean": "ellipse",
+}
+LITERAL = {
+    "indicator": "primitive",
+    "shaping": 0.0,
+    "closing_speed": math.inf,
+    "time_gap": (20.0, 0.0),
+    "euclidean": "euclidean",
+}
+
+
+def test_tuned_and_literal_are_the_five_forms_each_way():
+    assert forms(highway_builder(num_samples=8)) == TUNED
+    assert forms(highway_builder(num_samples=8, literal=True)) == LITERAL
+    assert set(TUNED) == set(LITERAL_PARTS)
+
+
+@pytest.mark.parametrize("part", LITERAL_PARTS)
+def test_each_part_reverts_alone(part):
+    got = forms(highway_builder(num_samples=8, literal=(part,)))
+    assert got == {**TUNED, part: LITERAL[part]}
+
+
+def test_literal_parts_are_checked():
+    assert literal_parts(False) == frozenset()
+    assert literal_parts(True) == frozenset(LITERAL_PARTS)
+    with pytest.raises(ValueError, match="unknown literal parts"):
+        highway_builder(num_samples=8, literal=("shapping",))
+
+
+def test_the_npcs_see_the_ego_brake_as_a_follower_only_with_a_target_speed():
+    # MOBIL's safety test asks IDM how the ego would brake behind a car cutting in 15 m
+    # ahead at the same speed. highway-env's continuous-action ego has no target speed:
+    # v0 = not_zero(0) = 0.01 and a = 3 (1 - (25 / 0.01)^delta) - ..., beyond -1e13.
+    # With the ego's target speed (30 m/s): the free term is 3 (1 - (25/30)^4) = 1.55,
+    # the gap term -3 (d*/d)^2 with d* = 10 + 1.5 * 25 = 47.5 m, d = 15 m: -30.08.
+    pytest.importorskip("highway_env")
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
+
+    for target_speed, lo, hi in ((None, -math.inf, -1e13), (30.0, -28.6, -28.4)):
+        adapter = HighwayAdapter(HighwayConfig(ego_target_speed=target_speed))
+        adapter.reset(seed=3)
+        env = adapter.unwrapped
+        ego = env.vehicle
+        npc = IDMVehicle(env.road, ego.position + [15.0, 0.0], ego.heading, ego.speed)
+        npc.DELTA = 4.0  # the NPC's exponent is the one IDM uses for the prediction
+        a = npc.acceleration(ego_vehicle=ego, front_vehicle=npc)
+        assert lo < a < hi, (target_speed, a)
+        adapter.close()
+    with pytest.raises(ValueError, match="ego_target_speed"):
+        HighwayConfig(ego_target_speed=0.0)
