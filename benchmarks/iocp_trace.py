@@ -207,7 +207,7 @@ def _finite(x: float) -> float | None:
 
 def trace_episode(
     seed: int,
-    n_max: int = 50,
+    n_max: int = 100,
     max_steps: int | None = None,
     builder_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -245,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, nargs="*", default=list(SEEDS))
-    ap.add_argument("--n-max", type=int, default=50)
+    ap.add_argument("--n-max", type=int, default=100, help="iOCP step limit (the paper: 50)")
     ap.add_argument("--max-steps", type=int, default=None)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--rho", type=float, nargs=2, default=None, metavar=("RHO_G", "RHO_H"))

@@ -469,6 +469,12 @@ def test_beyond_paper_conditions_change_only_the_episodes_they_concern():
     assert [c.name for c in paper_table.conditions_for(args)] == ["main", "literal_euclidean"]
 
 
+def test_the_experiment_s_n_max_is_the_highway_builder_s():
+    from mpcbuilder.driving.envs.highway_setup import HIGHWAY_N_MAX, highway_builder
+
+    assert CONDITIONS["main"].n_max == HIGHWAY_N_MAX == highway_builder(num_samples=8).n_max
+
+
 def test_full_flag_asks_for_every_ablation():
     args = paper_table.parse_args(["--full"])
     names = [c.name for c in paper_table.conditions_for(args)]

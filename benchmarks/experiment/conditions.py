@@ -6,7 +6,7 @@ main setting and its ablations):
 =============  ====================================================================
 method         what runs
 =============  ====================================================================
-mpcbuilder     LVLM-MPCBuilder: feasibility check, iOCP (n_max = 50), rejection,
+mpcbuilder     LVLM-MPCBuilder: feasibility check, iOCP (n_max = 100), rejection,
                feedback to the planner
 direct         LVLM2MPC: the same composed target OCP solved directly, no feedback
 pid            LVLM2PID: highway-env's ``DiscreteMetaAction`` controller, a plan every
@@ -90,7 +90,7 @@ class Condition:
     methods: tuple[str, ...] = METHODS
     safety_instruction: bool = True
     recklessness: float | None = None
-    n_max: int = 50
+    n_max: int = 100  # highway_setup.HIGHWAY_N_MAX (the paper: 50); a test checks they agree
     literal: bool | tuple[str, ...] = False
     feasibility_menu: bool = False
     lesser_evil: bool = True

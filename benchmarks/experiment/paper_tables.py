@@ -164,7 +164,7 @@ def fig7(groups: dict, aggs: dict, have_plot: bool) -> list[str]:
     diff = bootstrap_ci([by_seed_a[s] - by_seed_b[s] for s in common])
     ref = PAPER["fig7"]
     out += [
-        row("LVLM-MPCBuilder", "with iOCP (n_max = 50)", "without iOCP (n_max = 0)", "Paper"),
+        row("LVLM-MPCBuilder", "with iOCP (n_max = 100)", "without iOCP (n_max = 0)", "Paper"),
         "|---|---:|---:|---:|",
         row(
             "Mean travel distance [m], 95 % CI",

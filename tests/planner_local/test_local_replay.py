@@ -15,9 +15,10 @@ by 0.05 m, one token of the memory) is not in it, and the replay stops with
 outcomes must be the recorded ones.
 
 What the model did there (the rows): it asked for LANE_LEFT at every decision. LVLM2MPC
-executed two lane changes into traffic and collided 3.6 s in; LVLM-MPCBuilder assisted
-one request, rejected two, aborted one lane change that turned infeasible, and drove the
-15 s without contact.
+executed two lane changes into traffic and collided 3.6 s in; LVLM-MPCBuilder (n_max = 100,
+the lesser-evil rule; re-recorded when those became the highway defaults) assisted one
+request, rejected one, aborted one lane change that turned infeasible, and drove the 15 s
+without contact.
 """
 
 from __future__ import annotations

@@ -31,6 +31,9 @@ from mpcbuilder.solvers.mppi import MPPI, NOISE_STD
 
 #: The hurried passengers' speed [m/s] (highway-env's speed limit is 30).
 HIGHWAY_SPEED = 30.0
+#: The highway loop's iOCP step limit (5 s at 20 Hz; the paper's n_max is 50): 7 of the 9
+#: switches rejected at 50 were gaps the iOCP was still opening (``docs/design/iocp.md``).
+HIGHWAY_N_MAX = 100
 
 
 #: Table I's forms the tuned configuration departs from, each revertible alone:
@@ -94,7 +97,7 @@ def highway_builder(
     shaping: float = 1.0,
     literal: bool | Collection[str] = False,
     use_switcher: bool = True,
-    n_max: int = 50,
+    n_max: int = HIGHWAY_N_MAX,
     rho: tuple[float, float] = (3.0, 3.0),
     rho_growth: float | None = None,
     include_target_cost: bool = False,
@@ -114,7 +117,8 @@ def highway_builder(
         :data:`LITERAL_PARTS` (one indicator per primitive, ``Penalty(count="primitive")``,
         no shaping, and the assigner's literal forms), or the parts to revert alone.
       use_switcher: False gives the LVLM2MPC baseline (direct solve).
-      n_max: iOCP step limit (0: reject at once, the no-iOCP ablation).
+      n_max: iOCP step limit (0: reject at once, the no-iOCP ablation); default
+        :data:`HIGHWAY_N_MAX`, twice the paper's 50.
       rho: iOCP penalty coefficients.
       rho_growth, include_target_cost, iocp_margin, iocp_guard: the iOCP's options (see
         :class:`MPCBuilder`).
