@@ -43,295 +43,30 @@ if __package__ in (None, ""):
     # Run as a script (python benchmarks/paper_table.py): make the repository importable.
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.experiment.conditions import (  # noqa: E402
-    CONDITIONS,
-    METHODS,
-    PLANNER_KINDS,
-    Condition,
-    PlannerChoice,
-    episode_specs,
-    literal_part_condition,
-    sweep_condition,
-)
+from benchmarks.experiment import cli  # noqa: E402
+from benchmarks.experiment.cli import QUICK_STEPS, QUICK_WORKERS  # noqa: E402
+from benchmarks.experiment.conditions import episode_specs  # noqa: E402
 from benchmarks.experiment.runner import (  # noqa: E402
     RunSettings,
     code_fingerprint,
     load_records,
     run_experiment,
 )
-from benchmarks.experiment.seeds import (  # noqa: E402
-    LOCAL_LLM_SEEDS,
-    QUICK_SEEDS,
-    RECKLESSNESS_SWEEP,
-    SEEDS,
-)
+from benchmarks.experiment.seeds import LOCAL_LLM_SEEDS, QUICK_SEEDS, SEEDS  # noqa: E402
 from benchmarks.experiment.summary import (  # noqa: E402
     comparisons,
     planner_description,
     print_headline,
 )
 
-#: ``--quick``: control steps per episode and default workers.
-QUICK_STEPS = 200
-QUICK_WORKERS = 2
-
-#: Default ``--episode-timeout`` per planner kind [s], for each phase of an attempt (the
-#: worker's setup, the episode). Measured on the 2-core machine class: a 50 s offline
-#: episode takes at most 25 s and a worker's first setup (full warm-up) 55 s; a local
-#: model's episode up to 470 s.
-EPISODE_TIMEOUT_S = {"offline": 600.0, "replay": 600.0, "openai": 3600.0, "local": 3600.0}
-
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """The command line (see the module docstring)."""
-    p = argparse.ArgumentParser(
-        prog="paper_table.py",
-        description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    what = p.add_argument_group("what to run")
-    what.add_argument(
-        "--quick",
-        action="store_true",
-        help=f"CI size: seeds {list(QUICK_SEEDS)}, {QUICK_STEPS} steps, "
-        f"{QUICK_WORKERS} workers (each overridable)",
-    )
-    what.add_argument(
-        "--full",
-        action="store_true",
-        help="all of the paper's ablations: --no-safety-instruction --no-iocp --recklessness-sweep",
-    )
-    what.add_argument(
-        "--seeds",
-        type=int,
-        nargs="+",
-        default=None,
-        help="episode seeds (default: the 30 of benchmarks/experiment/seeds.py)",
-    )
-    what.add_argument(
-        "--methods",
-        nargs="+",
-        default=list(METHODS),
-        choices=METHODS,
-        help="methods (default: all three)",
-    )
-    what.add_argument(
-        "--no-safety-instruction",
-        action="store_true",
-        help="add Table III: the prompt without the safety instruction",
-    )
-    what.add_argument(
-        "--no-iocp", action="store_true", help="add Fig. 7: LVLM-MPCBuilder with n_max = 0"
-    )
-    what.add_argument(
-        "--recklessness-sweep",
-        type=float,
-        nargs="*",
-        default=None,
-        metavar="R",
-        help=f"add the offline planner's recklessness sweep (default values "
-        f"{list(RECKLESSNESS_SWEEP)})",
-    )
-    what.add_argument(
-        "--literal",
-        action="store_true",
-        help="add Table I's literal costs (one indicator per primitive, Euclidean "
-        "distance) for the two MPC methods",
-    )
-    what.add_argument(
-        "--literal-parts",
-        nargs="*",
-        default=None,
-        metavar="PART",
-        help="add one condition per Table I form reverted alone, for LVLM-MPCBuilder "
-        "(default: all five: indicator shaping closing_speed time_gap euclidean)",
-    )
-    what.add_argument(
-        "--ego-seen",
-        action="store_true",
-        help="add the scenario in which the NPCs see the ego as a follower with a target speed",
-    )
-    what.add_argument(
-        "--algorithm2",
-        action="store_true",
-        help="add LVLM-MPCBuilder with Algorithm 2 as written (no lesser-evil rule)",
-    )
-    what.add_argument(
-        "--feasibility-menu",
-        action="store_true",
-        help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
-        "planner before each decision (beyond the paper)",
-    )
-    what.add_argument(
-        "--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)"
-    )
-    what.add_argument("--samples", type=int, default=1024, help="MPPI samples K (1024)")
-
-    plan = p.add_argument_group("planner")
-    plan.add_argument("--planner", choices=PLANNER_KINDS, default="offline")
-    plan.add_argument(
-        "--model",
-        default=None,
-        help="model name (default: gpt-4o for openai and replay, smollm2 for local)",
-    )
-    plan.add_argument("--gguf", default=None, help="local: a .gguf file instead of the package's")
-    plan.add_argument(
-        "--llm-threads", type=int, default=None, help="local: server threads (default: its cores)"
-    )
-    plan.add_argument("--llm-ctx", type=int, default=4096, help="local: context size [tokens]")
-    plan.add_argument("--base-url", default="https://api.openai.com/v1")
-    plan.add_argument(
-        "--api-key-env",
-        default="OPENAI_API_KEY",
-        help="name of the environment variable holding the API key",
-    )
-    plan.add_argument("--no-vision", action="store_true", help="text-only prompts")
-    plan.add_argument(
-        "--record",
-        default=None,
-        metavar="DIR",
-        help="openai, local: record each episode's exchanges to DIR/<episode>.jsonl",
-    )
-    plan.add_argument(
-        "--recording",
-        default=None,
-        metavar="DIR",
-        help="replay: the --record folder of an earlier run",
-    )
-
-    run = p.add_argument_group("how to run")
-    run.add_argument(
-        "--out",
-        default=None,
-        help="output folder (default runs/paper_table, runs/paper_table_quick)",
-    )
-    run.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="worker processes (default: the machine's cores; --quick: 2)",
-    )
-    run.add_argument(
-        "--ray",
-        default=None,
-        metavar="ADDRESS",
-        help="run the episodes as Ray tasks: 'auto', an address, or 'local'",
-    )
-    cache = run.add_mutually_exclusive_group()
-    cache.add_argument(
-        "--compile-cache",
-        "--jax-cache",
-        dest="jax_cache",
-        default=None,
-        metavar="DIR",
-        help="JAX's persistent compilation cache, shared by the workers and kept for the "
-        "next run (default: $MPCBUILDER_COMPILE_CACHE, else $XDG_CACHE_HOME/mpcbuilder/jax, "
-        "else ~/.cache/mpcbuilder/jax; 'none' is --no-compile-cache)",
-    )
-    cache.add_argument(
-        "--no-compile-cache",
-        action="store_true",
-        help="no persistent compilation cache: every worker compiles afresh",
-    )
-    run.add_argument(
-        "--minimal-warmup",
-        action="store_true",
-        help="compile only the steady-state MPC structure up front (default with --quick)",
-    )
-    run.add_argument(
-        "--no-pin",
-        action="store_true",
-        help="do not pin each worker to one core (XLA then threads each worker's kernels)",
-    )
-    run.add_argument(
-        "--episode-timeout",
-        type=float,
-        default=None,
-        metavar="SECONDS",
-        help="per-episode limit: a worker whose setup or episode runs longer is killed and "
-        "replaced, the episode tried once more, then recorded as failed (default: "
-        + ", ".join(f"{k} {v:g} s" for k, v in EPISODE_TIMEOUT_S.items())
-        + ": several times the longest episode measured; 0: no limit)",
-    )
-    run.add_argument(
-        "--retry-failed",
-        action="store_true",
-        help="run again the episodes the JSONL records as failed (a resume keeps them failed)",
-    )
-    run.add_argument("--no-progress", action="store_true", help="no progress bar")
-    run.add_argument(
-        "--log-level", default="warning", choices=("debug", "info", "warning", "error")
-    )
-    run.add_argument(
-        "--report-only", action="store_true", help="only rebuild the report from the JSONL"
-    )
-    run.add_argument(
-        "--compare",
-        nargs="+",
-        default=(),
-        metavar="DIR",
-        help="show the main condition of these earlier runs (their episodes.jsonl) on the "
-        "same seeds next to this run's, e.g. the offline emulation's",
-    )
-    args = p.parse_args(argv)
-    if args.full:
-        args.no_safety_instruction = args.no_iocp = True
-        if args.recklessness_sweep is None:
-            args.recklessness_sweep = []
-    if args.recklessness_sweep is not None and not args.recklessness_sweep:
-        args.recklessness_sweep = list(RECKLESSNESS_SWEEP)
-    if args.recklessness_sweep and args.planner != "offline":
-        p.error("--recklessness-sweep needs the offline planner")
-    if args.planner == "replay" and not args.recording:
-        p.error("--planner replay needs --recording DIR")
-    if args.model is None:
-        args.model = "smollm2" if args.planner == "local" else "gpt-4o"
-    if args.planner == "local":
-        args.no_vision = True  # no packaged model sees images
-    for r in args.recklessness_sweep or ():
-        if not 0.0 <= r <= 1.0:
-            p.error(f"recklessness {r} is not in [0, 1]")
-    return args
+    """The command line (see the module docstring and :mod:`benchmarks.experiment.cli`)."""
+    return cli.parse_args(argv, __doc__)
 
 
-def conditions_for(args: argparse.Namespace) -> list[Condition]:
-    """The conditions the flags ask for, in report order (the main one always first)."""
-    out = [CONDITIONS["main"]]
-    if args.no_safety_instruction:
-        out.append(CONDITIONS["no_safety"])
-    if args.no_iocp:
-        out.append(CONDITIONS["no_iocp"])
-    if args.literal:
-        out.append(CONDITIONS["literal"])
-    if args.literal_parts is not None:
-        from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS
-
-        out += [literal_part_condition(p) for p in args.literal_parts or LITERAL_PARTS]
-    if args.ego_seen:
-        out.append(CONDITIONS["ego_seen"])
-    if args.algorithm2:
-        out.append(CONDITIONS["algorithm2"])
-    if args.feasibility_menu:
-        out.append(CONDITIONS["menu"])
-    for r in sorted(set(args.recklessness_sweep or ())):
-        out.append(sweep_condition(r))
-    return out
-
-
-def _planner_choice(args: argparse.Namespace) -> PlannerChoice:
-    return PlannerChoice(
-        kind=args.planner,
-        model=args.model,
-        base_url=args.base_url,
-        api_key_env=args.api_key_env,
-        vision=not args.no_vision,
-        record_dir=str(Path(args.record).resolve()) if args.record else None,
-        recording_dir=str(Path(args.recording).resolve()) if args.recording else None,
-        gguf=str(Path(args.gguf).resolve()) if args.gguf else None,
-        llm_threads=args.llm_threads,
-        llm_ctx=args.llm_ctx,
-    )
+conditions_for = cli.conditions_for
+_episode_timeout = cli.episode_timeout
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -357,8 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or ("runs/paper_table_quick" if args.quick else "runs/paper_table"))
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "episodes.jsonl"
-    conditions = conditions_for(args)
-    choice = _planner_choice(args)
+    conditions = cli.conditions_for(args)
+    choice = cli.planner_choice(args)
     specs = episode_specs(conditions, seeds, args.methods, steps, choice, args.samples)
 
     t0 = time.perf_counter()
@@ -380,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             # A few 200-step episodes do not meet most structures: compile those lazily.
             warmup="minimal" if args.quick or args.minimal_warmup else "full",
             pin_cores=not args.no_pin,
-            episode_timeout_s=_episode_timeout(args),
+            episode_timeout_s=cli.episode_timeout(args),
         )
         n_unique = len({s.key for s in specs})
         print(
@@ -429,13 +164,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"report: {report} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     print_headline(specs, rows, failures)
     return 1 if failures else 0
-
-
-def _episode_timeout(args: argparse.Namespace) -> float | None:
-    """``--episode-timeout`` in seconds (None: no limit), by default the planner kind's."""
-    if args.episode_timeout is None:
-        return EPISODE_TIMEOUT_S[args.planner]
-    return args.episode_timeout if args.episode_timeout > 0 else None
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from mpcbuilder._pytree import convert_fields, pytree_dataclass, static
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.iocp import Intermediate, iocp
 from mpcbuilder.ocp import OCP, Penalty, Trajectory, shift
+from mpcbuilder.one_of import OneOf
 from mpcbuilder.primitive import (
     Composite,
     CompositionError,
@@ -36,6 +37,7 @@ from mpcbuilder.switcher import Mode, Switcher
 __all__ = [
     "MPPI",
     "OCP",
+    "OneOf",
     "BatchSolver",
     "Composite",
     "CompositionError",

@@ -33,6 +33,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks import paper_table  # noqa: E402
+from benchmarks.experiment import cli  # noqa: E402
 from benchmarks.experiment.conditions import (  # noqa: E402
     CONDITIONS,
     METHOD_NAMES,
@@ -386,7 +387,7 @@ def test_ray_backend_reproduces_the_pool(experiment, tmp_path):
         args.seeds,
         args.methods,
         args.steps,
-        paper_table._planner_choice(args),
+        cli.planner_choice(args),
         args.samples,
     )
     ray.init(num_cpus=2, include_dashboard=False)
