@@ -307,3 +307,28 @@ def test_multi_car_impacts_keep_the_last_pair():
     c = (110.2, 4.0, 20.0, 1, 1, 20.0, 0.5)
     info = _compare_hand_scene([a, b, c], frames=10)
     assert int(np.asarray(info.crash).sum()) == 3
+
+
+def test_float64_equals_highway_env_with_the_ego_seen_as_a_follower():
+    # HighwayConfig(ego_target_speed=...) gives highway-env's ego a target speed; the port
+    # reads it from the env and must follow the same traffic, cut-ins ahead of the ego
+    # included (seed 7 has one at 25 m/s; the project's scenario uses 30 m/s).
+    seen = HighwayConfig(ego_target_speed=30.0)
+    env = TrafficAroundEgoEnv(scenario=seen)
+    env.reset(seed=7)
+    with jax.enable_x64(True):
+        scene, road = T.scene_from_env(env)
+    assert float(scene.target_speed[0]) == 30.0
+    vehicles = list(env.road.vehicles)
+    ep = {"initial": _state(vehicles)}
+    traj = []
+    for action in env_actions():
+        env.step(action)
+        traj.append(_state(vehicles))
+    env.close()
+    ep["ref"] = np.stack(traj)
+    with jax.enable_x64(True):
+        states, info = _run(scene, road)
+    np.testing.assert_allclose(states[..., :4], ep["ref"][..., :4], atol=1e-9, rtol=0)
+    counts = _check_events(ep, states, info)
+    assert counts["lane_change"] >= 1
