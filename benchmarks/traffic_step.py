@@ -90,7 +90,7 @@ def equivalence(args: argparse.Namespace) -> None:
             for a, d in u
         ]
     )
-    fields = ("x", "y", "heading", "speed", "lane", "target_lane", "crashed")
+    fields = T.STATE_FIELDS
     for seed in args.seeds:
         env = TrafficAroundEgoEnv()
         env.reset(seed=seed)
@@ -107,20 +107,7 @@ def equivalence(args: argparse.Namespace) -> None:
         ref = []
         for a in u:
             env.step(a)
-            ref.append(
-                [
-                    [
-                        v.position[0],
-                        v.position[1],
-                        v.heading,
-                        v.speed,
-                        v.lane_index[2],
-                        getattr(v, "target_lane_index", v.lane_index)[2],
-                        v.crashed,
-                    ]
-                    for v in vehicles
-                ]
-            )
+            ref.append(T.env_states(vehicles))
         env.close()
         ref = np.asarray(ref, dtype=np.float64)
         for bits, (states, info) in runs.items():

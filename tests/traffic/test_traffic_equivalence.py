@@ -44,21 +44,7 @@ def si_actions(u: np.ndarray) -> np.ndarray:
     )
 
 
-def _state(vehicles) -> np.ndarray:
-    return np.array(
-        [
-            [
-                v.position[0],
-                v.position[1],
-                v.heading,
-                v.speed,
-                v.lane_index[2],
-                getattr(v, "target_lane_index", v.lane_index)[2],
-                v.crashed,
-            ]
-            for v in vehicles
-        ]
-    )
+_state = T.env_states
 
 
 @pytest.fixture(scope="module")

@@ -77,6 +77,4 @@ def observe(scene: Scene, road: Road, perception_range: float | Array = 200.0) -
     dx, dy = x - ego[0], y - ego[1]
     valid = scene.active[1:] & (jnp.hypot(dx, dy) <= perception_range)
     order = jnp.argsort(jnp.where(valid, jnp.abs(dx), jnp.inf), stable=True)
-    return Perceived(
-        ego=ego, vehicles=rows[order], valid=valid[order], lane_centers=road.lane_y
-    )
+    return Perceived(ego=ego, vehicles=rows[order], valid=valid[order], lane_centers=road.lane_y)

@@ -59,7 +59,9 @@ class Templates:
     horizon: int = static(20)
 
 
-def templates(assigner: HighwayAssigner | None = None, composer: Composer | None = None) -> Templates:
+def templates(
+    assigner: HighwayAssigner | None = None, composer: Composer | None = None
+) -> Templates:
     """The :class:`Templates` of a host assigner and composer.
 
     The input box is resolved as the composer's OCPs resolve it (the composer's

@@ -20,16 +20,24 @@ from mpcbuilder.driving.traffic.scene import (
     replace,
     with_ego_target_speed,
 )
-from mpcbuilder.driving.traffic.spawn import SpawnConfig, random_scene, scene_from_env
+from mpcbuilder.driving.traffic.spawn import (
+    STATE_FIELDS,
+    SpawnConfig,
+    env_states,
+    random_scene,
+    scene_from_env,
+)
 from mpcbuilder.driving.traffic.step import DT, FrameInfo, act, frame, rollout, with_ego_state
 
 __all__ = [
     "DT",
+    "STATE_FIELDS",
     "FrameInfo",
     "Road",
     "Scene",
     "SpawnConfig",
     "act",
+    "env_states",
     "frame",
     "make_road",
     "make_scene",

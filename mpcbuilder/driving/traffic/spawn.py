@@ -26,9 +26,33 @@ import numpy as np
 
 from mpcbuilder.driving.traffic.scene import LENGTH, WIDTH, Road, Scene, make_road, make_scene
 
-__all__ = ["SpawnConfig", "random_scene", "scene_from_env"]
+__all__ = ["STATE_FIELDS", "SpawnConfig", "env_states", "random_scene", "scene_from_env"]
 
 Array = Any
+
+
+#: The fields :func:`env_states` reads, in its column order (the :class:`Scene` names).
+STATE_FIELDS = ("x", "y", "heading", "speed", "lane", "target_lane", "crashed")
+
+
+def env_states(vehicles: Any) -> np.ndarray:
+    """highway-env vehicles' :data:`STATE_FIELDS` as an ``(N, 7)`` float64 array, to compare
+    with a rollout of the port (the ego, which has no target lane, reports its lane)."""
+    return np.array(
+        [
+            [
+                v.position[0],
+                v.position[1],
+                v.heading,
+                v.speed,
+                v.lane_index[2],
+                getattr(v, "target_lane_index", v.lane_index)[2],
+                v.crashed,
+            ]
+            for v in vehicles
+        ],
+        dtype=np.float64,
+    )
 
 
 def scene_from_env(env: Any, slots: int | None = None) -> tuple[Scene, Road]:
