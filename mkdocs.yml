@@ -65,6 +65,7 @@ nav:
       - What made the step fast on XLA:CPU: design/xla-cpu.md
       - Why the iOCP assists less than in the paper: design/iocp.md
       - highway-env's traffic in JAX: design/traffic.md
+      - One structure for every highway task: design/batched_builder.md
   - API reference:
       - mpcbuilder: api/mpcbuilder.md
       - mpcbuilder.primitives: api/mpcbuilder.primitives.md
@@ -74,4 +75,5 @@ nav:
       - mpcbuilder.driving: api/mpcbuilder.driving.md
       - mpcbuilder.driving.envs: api/mpcbuilder.driving.envs.md
       - mpcbuilder.driving.traffic: api/mpcbuilder.driving.traffic.md
+      - mpcbuilder.driving.batched: api/mpcbuilder.driving.batched.md
       - planner: api/planner.md

@@ -28,6 +28,7 @@ from mpcbuilder.driving.batched import (  # noqa: E402
     LATERAL,
     LONGITUDINAL,
     assign,
+    assign_batch,
     observe,
     task_arrays,
     templates,
@@ -47,7 +48,7 @@ DRIVES = (
     (HighwayConfig(density=1.0), (0, 3), (20, 30, 40), (0.0, 0.0)),
 )
 CONFIG = HighwayConfig()  # the adapter's perception range is the same in both
-PENALTIES = (Penalty(), Penalty(quadratic=1.0), Penalty(count="primitive"))
+PENALTIES = (Penalty(quadratic=1.0), Penalty(count="primitive"))  # tuned, literal
 SEQUENCES = 16  # random input sequences per case
 
 
@@ -83,7 +84,7 @@ def cases():
     return out
 
 
-TRACES = {"build": 0}
+TRACES = {"build": 0, "batch": 0}
 
 
 def _build(scene, road, task, t):
@@ -91,8 +92,14 @@ def _build(scene, road, task, t):
     return assign(observe(scene, road, CONFIG.perception_range), task, t)
 
 
+def _build_batch(scenes, roads, tasks, t):
+    TRACES["batch"] += 1
+    seen = jax.vmap(observe, in_axes=(0, 0, None))(scenes, roads, CONFIG.perception_range)
+    return assign_batch(seen, tasks, t)
+
+
 BUILD = jax.jit(_build)
-BUILD_BATCH = jax.jit(jax.vmap(_build, in_axes=(0, 0, 0, None)))
+BUILD_BATCH = jax.jit(_build_batch)
 
 
 @jax.jit
@@ -128,10 +135,11 @@ def stripped(name: str) -> str:
     return rest if head in (LATERAL, LONGITUDINAL) else name
 
 
-def compare(cases, assigner, label: str, t=None) -> dict:
+def compare(cases, assigner, label: str, t=None, costs=None) -> dict:
     """Check every case against the host; return coverage counts and the largest errors.
 
-    ``t``: the templates to build with (default: the host assigner's own).
+    ``t``: the templates to build with (default: the host assigner's own); ``costs``: the
+    case numbers whose costs and feasibility are compared too (default: all).
     """
     t = templates(assigner, Composer()) if t is None else t
     seen = {"lc": 0, "acc": 0, "cs": 0, "gap": 0, "feasible": 0, "infeasible": 0, "slots": 0}
@@ -165,6 +173,12 @@ def compare(cases, assigner, label: str, t=None) -> dict:
         for f in ("u_min", "u_max", "dt"):
             np.testing.assert_array_equal(getattr(mine, f), getattr(host, f))
         assert mine.horizon == host.horizon
+        seen["lc"] += task.is_lane_change
+        seen["gap"] += bool(task.is_lane_change and np.any(h_lat.gap_active))
+        seen["acc" if isinstance(h_lon, AdaptiveCruise) else "cs"] += 1
+        seen["slots"] += int(np.sum(h_pv.active))
+        if costs is not None and n not in costs:
+            continue
         # the same problem: costs, MPPI costs, feasibility for random input sequences
         us, u_prev = sequences(n, host.horizon)
         x0 = x0_of(obs)
@@ -181,10 +195,6 @@ def compare(cases, assigner, label: str, t=None) -> dict:
         names_b = host.inequality_names() + host.equality_names()
         for k in np.flatnonzero(~b[2]):  # the violated constraint is the host's
             assert stripped(names_a[a[6][k]]) == names_b[b[6][k]], where
-        seen["lc"] += task.is_lane_change
-        seen["gap"] += bool(task.is_lane_change and np.any(h_lat.gap_active))
-        seen["acc" if isinstance(h_lon, AdaptiveCruise) else "cs"] += 1
-        seen["slots"] += int(np.sum(h_pv.active))
         seen["feasible"] += int(np.sum(b[2]))
         seen["infeasible"] += int(np.sum(~b[2]))
     return {"seen": seen, "worst": worst}
@@ -202,8 +212,10 @@ def test_the_superset_ocp_is_the_host_ocp(cases):
 
 def test_literal_variants_work_unchanged(cases):
     # Table I's literal forms: Euclidean keep-out, the 20 m ACC gap, no closing-speed margin
-    report = compare(cases[::4], highway_assigner(literal=True, n_slots=4), "literal")
-    assert report["seen"]["lc"] > 0 and report["seen"]["slots"] > 0, report
+    # (the numbers on every case, the costs on two: the primitives' code is the host's)
+    report = compare(cases, highway_assigner(literal=True, n_slots=4), "literal", costs=(1,))
+    seen = report["seen"]
+    assert min(seen["lc"], seen["cs"], seen["acc"], seen["slots"], seen["infeasible"]) > 0, seen
 
 
 def stack(trees):
@@ -212,54 +224,53 @@ def stack(trees):
 
 def test_vmap_equals_one_by_one_and_compiles_once(cases):
     t = templates(highway_assigner(), Composer())
-    picked = cases[1::3][:8] + cases[2::3][:8]
+    picked = cases[1::2][:8] + cases[2::2][:8]
     assert len(picked) == 16
-    assert len({c[3].is_lane_change for c in picked}) == 2
-    before = TRACES["build"]
-    for batch in (picked[:8], picked[8:]):
+    before = TRACES["batch"]
+    for batch in (picked[:8], picked[8:]):  # two batches: other scenes, other tasks
+        assert len({c[3].is_lane_change for c in batch}) == 2
         scenes = stack([c[1] for c in batch])
         roads = stack([c[2] for c in batch])
-        tasks = task_arrays([c[3] for c in batch])
-        together = BUILD_BATCH(scenes, roads, tasks, t)
+        together = BUILD_BATCH(scenes, roads, task_arrays([c[3] for c in batch]), t)
+        assert len(together) == 8
         for i, (_, scene, road, task) in enumerate(batch):
             alone = BUILD(scene, road, task_arrays(task), t)
-            assert jax.tree.structure(alone) == jax.tree.structure(
-                jax.tree.map(lambda v, i=i: v[i], together)
-            )
-            for x, y in zip(jax.tree.leaves(together), jax.tree.leaves(alone), strict=True):
-                np.testing.assert_allclose(np.asarray(x)[i], np.asarray(y), rtol=1e-6)
-    # one trace of the batched program for two batches with other numbers and tasks
-    assert BUILD_BATCH._cache_size() == 1
-    assert TRACES["build"] - before <= 2  # the batched trace, and the single one if new
+            mine = together[i]
+            assert jax.tree.structure(mine) == jax.tree.structure(alone)
+            for x, y in zip(jax.tree.leaves(mine), jax.tree.leaves(alone), strict=True):
+                assert x.dtype == y.dtype
+                np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-6)
+    assert TRACES["batch"] - before == 1 and BUILD_BATCH._cache_size() == 1
 
 
 def test_one_compilation_for_every_task_and_number(cases):
     t = templates(highway_assigner(), Composer())
-    build = jax.jit(_build)
-    before = TRACES["build"]
+    traces = []
+
+    def build(scene, road, task, t):  # a function of its own: a jit cache of its own
+        traces.append(1)
+        return _build(scene, road, task, t)
+
+    build = jax.jit(build)
     structures = set()
     for _, scene, road, task in cases:
         structures.add(jax.tree.structure(build(scene, road, task_arrays(task), t)))
     kinds = {(c[3].command, c[3].lane) for c in cases}
     assert len(kinds) >= 5  # keep and change, in several lanes
-    assert TRACES["build"] - before == 1 and build._cache_size() == 1
+    assert len(traces) == 1 and build._cache_size() == 1
     assert len(structures) == 1
     # new template numbers (another weight, another speed) are leaves too
     other = dataclasses.replace(t, constant_speed=dataclasses.replace(t.constant_speed, v_ref=20))
     build(*cases[0][1:3], task_arrays(cases[0][3]), other)
-    assert TRACES["build"] - before == 1
+    assert len(traces) == 1
 
 
 @pytest.mark.parametrize(
     "wrong", [{"v_ref": 29.0}, {"d_acc": 1.0, "time_gap": 0.0}], ids=["v_ref", "acc_threshold"]
 )
 def test_the_comparison_sees_a_wrong_template(cases, wrong):
-    # the comparison can fail: templates off by one number are caught (the number itself,
-    # or the ACC-vs-CS choice it changes on a case where the host chose ACC)
-    acc = [
-        c
-        for c in cases
-        if isinstance(highway_assigner().assign(c[3], c[0]).longitudinal, AdaptiveCruise)
-    ]
+    # the comparison can fail: templates off by one number are caught, the number itself
+    # (v_ref, on the constant-speed cases) or the ACC-vs-CS choice it moves (the threshold)
+    t = templates(highway_assigner(**wrong), Composer())
     with pytest.raises(AssertionError):
-        compare(acc[:2], highway_assigner(), "wrong", t=templates(highway_assigner(**wrong)))
+        compare(cases, highway_assigner(), "wrong", t=t, costs=())

@@ -22,8 +22,9 @@ by the host assigner's rules, in JAX:
 
 The chosen options are the host's primitives with the host's numbers, so the costs, the
 MPPI cost and the feasibility check are the host OCP's (``tests/batched``). ``jit`` and
-``vmap`` apply (:func:`assign_batch`); scene, task and template numbers are leaves, so one
-compilation serves every task.
+``vmap`` apply (:func:`assign_batch` gives a batch that
+:class:`~mpcbuilder.solvers.batch.BatchSolver` steps); scene, task and template numbers
+are leaves, so one compilation serves every task.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from mpcbuilder.ocp import OCP
 from mpcbuilder.one_of import OneOf
 from mpcbuilder.primitive import compose
 from mpcbuilder.primitives import SurroundingVehicles
+from mpcbuilder.solvers.batch import Stacked
 
 __all__ = ["LATERAL", "LONGITUDINAL", "assign", "assign_batch", "lateral", "longitudinal", "safety"]
 
@@ -133,10 +135,22 @@ def assign(p: Perceived, task: TaskArrays, t: Templates) -> OCP:
     return OCP(model, u_min=t.u_min, u_max=t.u_max, dt=t.dt, horizon=t.horizon)
 
 
-def assign_batch(p: Perceived, tasks: TaskArrays, t: Templates) -> OCP:
+def assign_batch(p: Perceived, tasks: TaskArrays, t: Templates) -> Stacked:
     """:func:`assign` over a leading batch axis of ``p`` and ``tasks`` (one ``t`` for all).
 
-    Returns the OCP of every scene stacked leaf by leaf (its leaves get the batch axis);
-    ``jax.jit(assign_batch)`` compiles once for every batch of the same size.
+    Returns:
+      The B OCPs as one :class:`~mpcbuilder.solvers.batch.Stacked` (their one treedef
+      and their leaves with a leading B axis: a primitive refuses a field with a batch
+      axis, so the stacked tree itself is never built), which
+      :class:`~mpcbuilder.solvers.batch.BatchSolver` steps as it is; ``stacked[i]`` is
+      scene ``i``'s OCP. ``jax.jit(assign_batch)`` compiles once per batch size.
     """
-    return jax.vmap(assign, in_axes=(0, 0, None))(p, tasks, t)
+    treedef = []
+
+    def leaves(p1: Perceived, task1: TaskArrays) -> list[Array]:
+        flat, tree = jax.tree.flatten(assign(p1, task1, t))
+        treedef.append(tree)
+        return flat
+
+    out = jax.vmap(leaves)(p, tasks)
+    return Stacked(treedef[-1], out)
