@@ -58,7 +58,7 @@ nav:
   - Measurements:
       - Benchmarks: benchmarks.md
       - The paper's experiment: experiment.md
-      - "The experiment's report (270 episodes)": results/paper_table.md
+      - "The experiment's report (780 episodes)": results/paper_table.md
       - The local language model: local_llm.md
       - A warm second start: compile_cache.md
   - Design notes:

@@ -145,10 +145,12 @@ def _drive_recorded(adapter, builder, command, steps):
     return statuses, np.array(ys), np.array(gaps)
 
 
-def test_lane_change_beside_a_car_at_the_same_speed_is_rejected(builder):
+def test_lane_change_beside_a_car_at_the_same_speed_is_rejected():
     # A car alongside in the target lane at the ego's speed: the gap is closed now, and
-    # 50 iOCP steps (2.5 s) of braking open it to only ~2 m: rejected, the ego never
-    # leaves lane 1 (y within 0.5 m of its centre throughout).
+    # 50 iOCP steps (2.5 s, the paper's n_max; the highway default is 100) of braking open
+    # it to only ~2 m: rejected, the ego never leaves lane 1 (y within 0.5 m of its centre
+    # throughout).
+    builder = highway_builder(num_samples=512, n_max=50)
     adapter = _lane_change_scene(seed=1, gap_car_dx=1.0)
     statuses, ys, _ = _drive_recorded(adapter, builder, Command.LANE_LEFT, 70)
     assert statuses[:50] == [SwitchStatus.ASSISTED] * 50
