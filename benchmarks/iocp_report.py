@@ -120,7 +120,8 @@ def compare(base: Sequence[dict[str, Any]], other: Sequence[dict[str, Any]]) -> 
         f"| safe lane changes | {lc(sa['safe_lc'])} | {lc(sb['safe_lc'])} |",
         f"| min own-lane bumper gap [m] | {num(sa['min_front_gap'])} "
         f"| {num(sb['min_front_gap'])} |",
-        f"| ... during a switch's iOCP steps [m] | {num(sa['min_gap_iocp'])} | {num(sb['min_gap_iocp'])} |",
+        f"| ... during a switch's iOCP steps [m] | {num(sa['min_gap_iocp'])} "
+        f"| {num(sb['min_gap_iocp'])} |",
         f"| min TTC [s] | {num(sa['min_ttc'])} | {num(sb['min_ttc'])} |",
         "",
         f"Travel distance, other − base, paired over seeds: {d[0]:+.1f} m "

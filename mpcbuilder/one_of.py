@@ -134,26 +134,25 @@ class OneOf(Primitive):
     def cost(self, s: Stage) -> Array:
         return self._pick([jnp.asarray(o.cost(s), DTYPE) for o in self.options])
 
-    def _masked(self, i: int, g: Array, h: Array) -> tuple[Array, Array]:
-        on = self._active(i)
-        g = jnp.reshape(g, (-1,))
-        h = jnp.reshape(h, (-1,))
-        return jnp.where(on, g, -jnp.inf), jnp.where(on, h, 0.0)
+    def _off_g(self, i: int, g: Array) -> Array:
+        """Option ``i``'s inequalities, satisfied (``-inf``) unless it is active."""
+        return jnp.where(self._active(i), jnp.reshape(g, (-1,)), -jnp.inf)
+
+    def _off_h(self, i: int, h: Array) -> Array:
+        """Option ``i``'s equalities, satisfied (``0``) unless it is active."""
+        return jnp.where(self._active(i), jnp.reshape(h, (-1,)), 0.0)
 
     def constraint_groups(self, s: Stage) -> list[tuple[Array, Array]]:
         return [
-            self._masked(i, g, h)
+            (self._off_g(i, g), self._off_h(i, h))
             for i, o in enumerate(self.options)
             for g, h in o.constraint_groups(s)
         ]
 
     def inequality(self, s: Stage) -> Array:
-        parts = [self._masked(i, o.inequality(s), o.equality(s))[0] for i, o in self._each()]
-        return jnp.concatenate(parts) if parts else jnp.zeros((0,), DTYPE)
+        parts = [self._off_g(i, o.inequality(s)) for i, o in enumerate(self.options)]
+        return jnp.concatenate(parts)
 
     def equality(self, s: Stage) -> Array:
-        parts = [self._masked(i, o.inequality(s), o.equality(s))[1] for i, o in self._each()]
-        return jnp.concatenate(parts) if parts else jnp.zeros((0,), DTYPE)
-
-    def _each(self) -> list[tuple[int, Primitive]]:
-        return list(enumerate(self.options))
+        parts = [self._off_h(i, o.equality(s)) for i, o in enumerate(self.options)]
+        return jnp.concatenate(parts)

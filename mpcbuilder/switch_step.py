@@ -36,7 +36,7 @@ def switch(feasible: Any, n_iocp: Any, n_max: Any, lesser: Any = False) -> tuple
       feasible: the target passed the check.
       n_iocp, n_max: consecutive iOCP count and its limit.
       lesser: the target, though infeasible, is the lesser evil (``O_prev`` is infeasible
-        too, and more so): it is taken as if feasible. False is Algorithm 2.
+        too, and no less so): it is taken as if feasible. False is Algorithm 2.
 
     Returns:
       ``(mode, n_iocp_next)``; ``mode == Mode.PREV`` means the command is rejected.
@@ -59,9 +59,7 @@ def prev_view(states: State) -> dict[str, Array]:
 class SwitchedStep(NamedTuple):
     """Outputs of one fused switcher step (device arrays).
 
-    ``path`` is the readout of the solved OCP's predicted states (None without one);
-    ``prev_excess`` is ``O_prev``'s :attr:`~mpcbuilder.feasibility.Feasibility.excess`
-    under the same check (computed with ``lesser_evil`` only; 0 otherwise).
+    ``path`` is the readout of the solved OCP's predicted states (None without one).
     """
 
     u: Array
@@ -71,7 +69,6 @@ class SwitchedStep(NamedTuple):
     path: Any
     cost: Array
     solver_state: Any
-    prev_excess: Array = 0.0
 
 
 SolverStep = Callable[[Any, OCP, Any, Mapping[str, Any]], tuple[Any, Any]]
@@ -127,11 +124,10 @@ def switched_step(
         Algorithm 2 is unchanged.
     """
     feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
-    lesser, prev_excess = False, jnp.zeros((), feas.amount.dtype)
+    lesser = False
     if lesser_evil:
         prev_feas = check_feasibility(prev, x0, solver_state.nominal, solver_state.u_prev)
-        prev_excess = prev_feas.excess
-        lesser = pending & ~prev_feas.feasible & (feas.excess <= prev_excess)
+        lesser = pending & ~prev_feas.feasible & (feas.excess <= prev_feas.excess)
     weights = dict(rho) if isinstance(rho, Mapping) else {"rho": rho}
     rho = weights["rho"]
     if "growth" in weights:  # a growing penalty: rho_k = rho * growth ** n_iocp
@@ -163,7 +159,7 @@ def switched_step(
         return run
 
     u, path, cost, state = jax.lax.switch(mode, [branch(*c) for c in candidates])
-    return SwitchedStep(u, mode, n_next, feas, path, cost, state, prev_excess)
+    return SwitchedStep(u, mode, n_next, feas, path, cost, state)
 
 
 def direct_step(

@@ -148,10 +148,9 @@ CONDITIONS: dict[str, Condition] = {
 
 def literal_part_condition(part: str) -> Condition:
     """The tuned configuration with one Table I form reverted (``literal_<part>``)."""
-    from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS
+    from mpcbuilder.driving.envs.highway_setup import literal_parts
 
-    if part not in LITERAL_PARTS:
-        raise ValueError(f"unknown literal part {part!r}; choose from {list(LITERAL_PARTS)}")
+    literal_parts((part,))  # raises ValueError for a name that is not one of the parts
     return Condition(
         f"literal_{part}",
         f"Table I's literal form for {part} only (LVLM-MPCBuilder)",

@@ -54,7 +54,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
     b = spec.builder
     return highway_builder(
         num_samples=b["num_samples"],
-        literal=b["literal"] if isinstance(b["literal"], bool) else tuple(b["literal"]),
+        literal=b["literal"],  # True/False, or the list of parts reverted
         use_switcher=b["use_switcher"],
         n_max=b.get("n_max", 50),  # rows from before n_max was in the key ran with 50
         lesser_evil=b.get("lesser_evil", False),  # rows from before the rule ran without it
