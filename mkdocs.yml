@@ -66,6 +66,7 @@ nav:
       - Why the iOCP assists less than in the paper: design/iocp.md
       - highway-env's traffic in JAX: design/traffic.md
       - One structure for every highway task: design/batched_builder.md
+      - The closed loop in one program: design/closed_loop.md
   - API reference:
       - mpcbuilder: api/mpcbuilder.md
       - mpcbuilder.primitives: api/mpcbuilder.primitives.md
@@ -76,4 +77,6 @@ nav:
       - mpcbuilder.driving.envs: api/mpcbuilder.driving.envs.md
       - mpcbuilder.driving.traffic: api/mpcbuilder.driving.traffic.md
       - mpcbuilder.driving.batched: api/mpcbuilder.driving.batched.md
+      - mpcbuilder.driving.closed_loop: api/mpcbuilder.driving.closed_loop.md
       - planner: api/planner.md
+      - planner.hurried_jax: api/planner.hurried_jax.md

@@ -35,6 +35,7 @@ runs a packaged language model on a local llama.cpp server, text only, on the se
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -50,6 +51,7 @@ from benchmarks.experiment.runner import (  # noqa: E402
     RunSettings,
     code_fingerprint,
     load_records,
+    merge_results,
     run_experiment,
 )
 from benchmarks.experiment.seeds import LOCAL_LLM_SEEDS, QUICK_SEEDS, SEEDS  # noqa: E402
@@ -95,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     conditions = cli.conditions_for(args)
     choice = cli.planner_choice(args)
     specs = episode_specs(conditions, seeds, args.methods, steps, choice, args.samples)
+    if args.engine == "jax":  # the MPC methods in the program; LVLM2PID stays on highway-env
+        specs = [s if s.method == "pid" else dataclasses.replace(s, engine="jax") for s in specs]
 
     t0 = time.perf_counter()
     if args.report_only:
@@ -123,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
             f"conditions) -> {jsonl}",
             file=sys.stderr,
         )
+        on_host = [s for s in specs if s.engine != "jax"]
         result = run_experiment(
-            specs,
+            on_host,
             jsonl,
             workers=workers,
             ray_address=args.ray,
@@ -132,6 +137,21 @@ def main(argv: list[str] | None = None) -> int:
             progress=not args.no_progress,
             retry_failed=args.retry_failed,
         )
+        in_graph = [s for s in specs if s.engine == "jax"]
+        if in_graph:
+            from benchmarks.experiment.jax_runner import run_experiment_jax
+
+            result = merge_results(
+                result,
+                run_experiment_jax(
+                    in_graph,
+                    jsonl,
+                    batch=args.batch,
+                    settings=settings,
+                    progress=not args.no_progress,
+                    retry_failed=args.retry_failed,
+                ),
+            )
         rows, failures, failed = result.rows, result.failures, len(result.failed)
         print(
             f"ran {result.ran} episodes ({n_unique - result.ran - failed} found in the JSONL"

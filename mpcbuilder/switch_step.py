@@ -78,6 +78,51 @@ def _identity(states: State) -> State:
     return states
 
 
+def decide(
+    prev: OCP,
+    target: OCP,
+    solver_state: Any,
+    n_iocp: Array,
+    n_max: Array,
+    x0: Mapping[str, Any],
+    pending: Any = True,
+    *,
+    lesser_evil: bool = False,
+) -> tuple[Array, Array, Feasibility]:
+    """The feasibility check of ``target`` (eq. 15) and Algorithm 2's decision (pure).
+
+    The first half of :func:`switched_step` (see it for the arguments), for callers that
+    schedule the solves themselves (a batch of episodes solving only the iOCPs some of
+    them need: :mod:`mpcbuilder.driving.closed_loop`).
+
+    Returns:
+      ``(mode, n_iocp_next, feasibility of target)``.
+    """
+    feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
+    lesser = False
+    if lesser_evil:
+        prev_feas = check_feasibility(prev, x0, solver_state.nominal, solver_state.u_prev)
+        lesser = pending & ~prev_feas.feasible & (feas.excess <= prev_feas.excess)
+    mode, n_next = switch(feas.feasible, n_iocp, n_max, lesser)
+    return mode, n_next, feas
+
+
+def iocp_weights(rho: Array | Mapping[str, Array], n_iocp: Array) -> tuple[Array, tuple]:
+    """``(rho, (margin, guard))`` of the iOCP solved at count ``n_iocp`` from the
+    switcher's weights (the pair, or a mapping: see :func:`switched_step`)."""
+    weights = dict(rho) if isinstance(rho, Mapping) else {"rho": rho}
+    rho = weights["rho"]
+    if "growth" in weights:  # a growing penalty: rho_k = rho * growth ** n_iocp
+        rho = rho * weights["growth"] ** n_iocp.astype(rho.dtype)
+    return rho, (weights.get("margin"), weights.get("guard"))
+
+
+def intermediate(prev: OCP, target: OCP, weights: tuple, include_target_cost: bool = False) -> OCP:
+    """The iOCP the switcher solves, from :func:`iocp_weights`' output."""
+    (rho_g, rho_h), (margin, guard) = weights[0], weights[1]
+    return iocp(prev, target, rho_g, rho_h, include_target_cost, margin, guard)
+
+
 def switched_step(
     solver_step: SolverStep,
     params: Any,
@@ -123,29 +168,17 @@ def switched_step(
         state that ``O_prev`` cannot keep safe either). With no switch pending,
         Algorithm 2 is unchanged.
     """
-    feas = check_feasibility(target, x0, solver_state.nominal, solver_state.u_prev)
-    lesser = False
-    if lesser_evil:
-        prev_feas = check_feasibility(prev, x0, solver_state.nominal, solver_state.u_prev)
-        lesser = pending & ~prev_feas.feasible & (feas.excess <= prev_feas.excess)
-    weights = dict(rho) if isinstance(rho, Mapping) else {"rho": rho}
-    rho = weights["rho"]
-    if "growth" in weights:  # a growing penalty: rho_k = rho * growth ** n_iocp
-        rho = rho * weights["growth"] ** n_iocp.astype(rho.dtype)
-    extra = (weights.get("margin"), weights.get("guard"))
-    mode, n_next = switch(feas.feasible, n_iocp, n_max, lesser)
+    mode, n_next, feas = decide(
+        prev, target, solver_state, n_iocp, n_max, x0, pending, lesser_evil=lesser_evil
+    )
     # The branches rebuild their numbers from one vector: a branch's closed-over arrays
     # are operands of XLA's conditional, each materialised on its own (see _pytree.one_vector).
     # The iOCP is built inside its branch, from the same numbers as the other two.
-    numbers, unravel = one_vector((params, prev, target, (rho, extra), x0))
+    weights = iocp_weights(rho, n_iocp)
+    numbers, unravel = one_vector((params, prev, target, weights, x0))
     candidates = (
         (lambda prev, target, w: target, _identity),
-        (
-            lambda prev, target, w: iocp(
-                prev, target, w[0][0], w[0][1], include_target_cost, *w[1]
-            ),
-            prev_view,
-        ),
+        (lambda prev, target, w: intermediate(prev, target, w, include_target_cost), prev_view),
         (lambda prev, target, w: prev, _identity),
     )
 

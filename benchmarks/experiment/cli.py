@@ -15,7 +15,7 @@ from benchmarks.experiment.conditions import (
     literal_part_condition,
     sweep_condition,
 )
-from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP
+from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP, SCALE_SEED_START
 
 #: ``--quick``: control steps per episode and default workers.
 QUICK_STEPS = 200
@@ -149,6 +149,27 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
 
     run = p.add_argument_group("how to run")
     run.add_argument(
+        "--engine",
+        choices=("highway-env", "jax"),
+        default="highway-env",
+        help="jax: the MPC methods' episodes as batched in-graph programs "
+        "(mpcbuilder.driving.closed_loop; LVLM2PID stays on highway-env)",
+    )
+    run.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"N episodes on the seeds {SCALE_SEED_START} .. {SCALE_SEED_START} + N - 1 "
+        "(instead of --seeds)",
+    )
+    run.add_argument(
+        "--batch",
+        type=int,
+        default=32,
+        help="--engine jax: episodes per compiled program (32)",
+    )
+    run.add_argument(
         "--out",
         default=None,
         help="output folder (default runs/paper_table, runs/paper_table_quick)",
@@ -230,6 +251,18 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         args.recklessness_sweep = list(RECKLESSNESS_SWEEP)
     if args.recklessness_sweep and args.planner != "offline":
         p.error("--recklessness-sweep needs the offline planner")
+    if args.episodes is not None:
+        if args.seeds is not None:
+            p.error("--episodes and --seeds: give one of them")
+        if args.episodes < 1:
+            p.error("--episodes must be >= 1")
+        args.seeds = list(range(SCALE_SEED_START, SCALE_SEED_START + args.episodes))
+    if args.batch < 1:
+        p.error("--batch must be >= 1")
+    if args.engine == "jax" and args.planner != "offline":
+        p.error("--engine jax runs the offline planner (its in-graph twin)")
+    if args.engine == "jax" and args.feasibility_menu:
+        p.error("--engine jax has no feasibility menu")
     if args.planner == "replay" and not args.recording:
         p.error("--planner replay needs --recording DIR")
     if args.model is None:

@@ -225,6 +225,9 @@ class EpisodeSpec:
       local: ``local``: the server's speed settings (``gguf``, ``threads``, ``n_ctx``;
         the key has the model's name and file name instead).
       scenario: ``HighwayConfig`` fields that differ from the paper's scenario (None: none).
+      engine: ``"highway-env"`` (the highway-env loop) or ``"jax"`` (the in-graph loop,
+        :mod:`mpcbuilder.driving.closed_loop`; in the key only when not the default, so
+        the rows of the highway-env loop keep their keys).
     """
 
     condition: str
@@ -237,6 +240,7 @@ class EpisodeSpec:
     api_key_env: str = "OPENAI_API_KEY"
     local: dict[str, Any] | None = None
     scenario: dict[str, Any] | None = None
+    engine: str = "highway-env"
 
     def identity(self) -> dict[str, Any]:
         """Everything that determines the episode's outcome."""
@@ -255,6 +259,8 @@ class EpisodeSpec:
         }
         if self.scenario:  # only when set: the paper scenario's keys stay as they were
             out["scenario"] = self.scenario
+        if self.engine != "highway-env":
+            out["engine"] = self.engine
         return out
 
     @property

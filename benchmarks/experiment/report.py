@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.experiment.aggregate import aggregate, group_rows
-from benchmarks.experiment.conditions import METHODS, Condition, EpisodeSpec
+from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, Condition, EpisodeSpec
 from benchmarks.experiment.paper_tables import fig7, sweep_table, table2, table3
 from benchmarks.experiment.paper_values import PAPER
 from benchmarks.experiment.planner_report import (
@@ -100,8 +100,9 @@ def render_report(
         "n_max = 100 (the paper: 50) with the lesser-evil rule unless a condition says "
         "otherwise; 30 control steps per plan (MPC), 1 Hz planning (PID).",
         f"- Seeds ({len(seeds)}{', the paper-sized set' if paper_seeds else ''}): "
-        + ", ".join(str(s) for s in seeds)
+        + _seed_list(seeds)
         + " (written in `benchmarks/experiment/seeds.py`).",
+        "- Engine: " + _engines(specs) + ".",
         "- Conditions: " + "; ".join(f"`{c.name}` — {c.title}" for c in conditions) + ".",
         f"- Episodes in this report: {have} of {expected}"
         + (
@@ -171,3 +172,24 @@ def write_report(
     path = out_dir / "report.md"
     path.write_text(render_report(specs, rows, conditions, meta, plots, failures))
     return path
+
+
+def _seed_list(seeds: list[int]) -> str:
+    """The seeds, as a range when they are one (a run at scale has thousands)."""
+    if len(seeds) > 12 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]} .. {seeds[-1]}"
+    return ", ".join(str(s) for s in seeds)
+
+
+def _engines(specs: Sequence[EpisodeSpec]) -> str:
+    """Which loop ran which methods (``paper_table.py --engine``)."""
+    names = {
+        "highway-env": "the highway-env loop",
+        "jax": "the in-graph JAX loop (`mpcbuilder.driving.closed_loop`, `--engine jax`)",
+    }
+    by_engine: dict[str, list[str]] = {}
+    for s in specs:
+        methods = by_engine.setdefault(s.engine, [])
+        if METHOD_NAMES[s.method] not in methods:
+            methods.append(METHOD_NAMES[s.method])
+    return "; ".join(f"{', '.join(m)} on {names[e]}" for e, m in by_engine.items())

@@ -56,6 +56,8 @@ __all__ = [
     "comparable",
     "load_records",
     "load_rows",
+    "merge_results",
+    "pending_specs",
     "run_experiment",
     "run_spec",
     "worker_env",
@@ -94,6 +96,32 @@ class ExperimentResult:
     retried: int = 0
 
 
+@dataclasses.dataclass
+class Pending:
+    """What a JSONL holds of some specs, and what is left to run (:func:`pending_specs`)."""
+
+    unique: dict[str, EpisodeSpec]  # key -> spec, duplicates dropped
+    done: dict[str, dict[str, Any]]  # key -> row (every row of the file)
+    failures: dict[str, dict[str, Any]]  # key -> failure record
+    todo: list[EpisodeSpec]  # not done, and not failed unless retried
+    stale: int  # requested rows found from other code than ``code``
+
+
+def pending_specs(
+    specs: Sequence[EpisodeSpec], jsonl: Path, code: str, retry_failed: bool
+) -> Pending:
+    """Read ``jsonl`` (creating its folder) and sort ``specs`` into done and to do."""
+    jsonl.parent.mkdir(parents=True, exist_ok=True)
+    unique: dict[str, EpisodeSpec] = {}
+    for spec in specs:
+        unique.setdefault(spec.key, spec)
+    found = load_records(jsonl)
+    done, failures = found.rows, found.failures
+    stale = sum(1 for k in unique if code and k in done and done[k].get("code") != code)
+    todo = [s for k, s in unique.items() if k not in done and (retry_failed or k not in failures)]
+    return Pending(unique, done, failures, todo, stale)
+
+
 def run_experiment(
     specs: Sequence[EpisodeSpec],
     jsonl: str | Path,
@@ -126,19 +154,10 @@ def run_experiment(
     t0 = time.perf_counter()
     settings = settings if settings is not None else RunSettings()
     jsonl = Path(jsonl)
-    jsonl.parent.mkdir(parents=True, exist_ok=True)
-    unique: dict[str, EpisodeSpec] = {}
-    for spec in specs:
-        unique.setdefault(spec.key, spec)
-    found = load_records(jsonl)
-    done, failures = found.rows, found.failures
-    stale = sum(
-        1 for k in unique if settings.code and k in done and done[k].get("code") != settings.code
-    )
-    todo = sorted(
-        (s for k, s in unique.items() if k not in done and (retry_failed or k not in failures)),
-        key=lambda s: _COST[s.method],
-    )  # stable: conditions and seeds keep their order within a method
+    pending = pending_specs(specs, jsonl, settings.code, retry_failed)
+    unique, done, failures, stale = pending.unique, pending.done, pending.failures, pending.stale
+    # stable: conditions and seeds keep their order within a method
+    todo = sorted(pending.todo, key=lambda s: _COST[s.method])
     backend = "pool" if ray_address is None else "ray"
     n_workers = max(1, workers if workers is not None else default_workers())
     n_workers = min(n_workers, len(todo)) if todo else 0
@@ -199,4 +218,20 @@ def run_experiment(
         stale=stale,
         failures={k: failures[k] for k in unique if k in failures and k not in done},
         retried=retried,
+    )
+
+
+def merge_results(a: ExperimentResult, b: ExperimentResult) -> ExperimentResult:
+    """Two runs' results as one (e.g. the highway-env loop's and the JAX engine's)."""
+    backends = [r.backend for r in (a, b) if r.ran or r.failed] or [a.backend]
+    return ExperimentResult(
+        rows={**a.rows, **b.rows},
+        ran=a.ran + b.ran,
+        failed=a.failed + b.failed,
+        wall_s=a.wall_s + b.wall_s,
+        backend="+".join(dict.fromkeys(backends)),
+        workers=max(a.workers, b.workers),
+        stale=a.stale + b.stale,
+        failures={**a.failures, **b.failures},
+        retried=a.retried + b.retried,
     )

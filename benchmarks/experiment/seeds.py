@@ -39,3 +39,7 @@ LOCAL_LLM_SEEDS: tuple[int, ...] = (101, 103, 105, 106)
 #: defaults with and without the safety instruction (planner.hurried.DEFAULT_RECKLESSNESS),
 #: so those points reuse the Table II and Table III episodes instead of running them twice.
 RECKLESSNESS_SWEEP: tuple[float, ...] = (0.0, 0.12, 0.25, 0.5, 1.0)
+
+#: ``--episodes N`` (runs at scale): seeds ``SCALE_SEED_START .. SCALE_SEED_START + N - 1``,
+#: disjoint from the calibration seeds 0 .. 7 and the experiment's 100 .. 129.
+SCALE_SEED_START = 1000

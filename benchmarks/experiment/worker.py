@@ -126,7 +126,7 @@ class Worker:
         # Imported here, not at the top: mpcbuilder imports JAX, which must see the
         # worker's environment (worker_env) first.
         from mpcbuilder.driving.envs.episode import run_episode
-        from mpcbuilder.driving.envs.metrics import jsonable, latency_percentiles_ms, summarize
+        from mpcbuilder.driving.envs.metrics import jsonable, latency_percentiles_ms
 
         adapter, builder, setup_s = self.resources(spec)
         setup_s += self.setup_s.pop(spec.key, 0.0)
@@ -156,22 +156,12 @@ class Worker:
         if spec.max_steps is not None:
             n_steps = min(spec.max_steps, n_steps)
         lanes = adapter.observe(image=False).lane_centers
-        summary = summarize(log, lanes, n_steps)
         latency = np.asarray(log.latency_s, dtype=np.float64)
         compiled = np.zeros(latency.size, bool)
         if counts:
             compiled = np.diff(np.asarray([start, *counts])) > 0
-        lc = [
-            d
-            for d in log.decisions
-            if d.command in ("LANE_LEFT", "LANE_RIGHT") and not d.fallback and not d.continues
-        ]
         outcome = {
-            **summary,
-            "n_steps": n_steps,
-            "dt": log.dt,
-            "reckless_decisions": sum(bool(d.info.get("ignored_gap")) for d in lc),
-            "builder_stats": dict(log.builder_stats),
+            **episode_outcome(log, lanes, n_steps),
             "planner_stats": planner_stats,
             # Timing (NON_OUTCOME_FIELDS): compile steps are excluded from the percentiles.
             "controller_latency_ms": latency_percentiles_ms(latency[~compiled]),
@@ -181,21 +171,52 @@ class Worker:
         return jsonable(self._row(spec, outcome, setup_s))
 
     def _row(self, spec: EpisodeSpec, outcome: dict[str, Any], setup_s: float) -> dict[str, Any]:
-        return {
-            "key": spec.key,
-            "condition": spec.condition,
-            "method_name": METHOD_NAMES[spec.method],
-            **outcome,
-            "seed": spec.seed,
-            "method": spec.method,
-            "max_steps": spec.max_steps,
-            "planner": spec.planner,
-            "builder": spec.builder,
-            "setup_s": setup_s,
-            "worker": self.ident,
-            "backend": self.backend,
-            "code": self.settings.code,
-        }
+        return episode_row(spec, outcome, setup_s, self.ident, self.backend, self.settings.code)
+
+
+def episode_outcome(log: Any, lane_centers: Any, n_steps: int) -> dict[str, Any]:
+    """An episode log's outcome fields of its JSONL row (the metrics and the counts; the
+    caller adds its timing fields)."""
+    from mpcbuilder.driving.envs.metrics import summarize
+
+    lc = [
+        d
+        for d in log.decisions
+        if d.command in ("LANE_LEFT", "LANE_RIGHT") and not d.fallback and not d.continues
+    ]
+    return {
+        **summarize(log, lane_centers, n_steps),
+        "n_steps": n_steps,
+        "dt": log.dt,
+        "reckless_decisions": sum(bool(d.info.get("ignored_gap")) for d in lc),
+        "builder_stats": dict(log.builder_stats),
+    }
+
+
+def episode_row(
+    spec: EpisodeSpec,
+    outcome: dict[str, Any],
+    setup_s: float,
+    worker: str,
+    backend: str,
+    code: str,
+) -> dict[str, Any]:
+    """The JSONL row of a finished episode (see :mod:`~benchmarks.experiment.records`)."""
+    return {
+        "key": spec.key,
+        "condition": spec.condition,
+        "method_name": METHOD_NAMES[spec.method],
+        **outcome,
+        "seed": spec.seed,
+        "method": spec.method,
+        "max_steps": spec.max_steps,
+        "planner": spec.planner,
+        "builder": spec.builder,
+        "setup_s": setup_s,
+        "worker": worker,
+        "backend": backend,
+        "code": code,
+    }
 
 
 _WORKER: Worker | None = None

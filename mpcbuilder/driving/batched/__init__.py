@@ -8,7 +8,8 @@ build, so that a batch of episodes in different tasks is one compiled, vmapped p
 (issue #16). One concept per module: :mod:`~.observe` (the observation arrays),
 :mod:`~.neighbours` (lane membership, leader, follower), :mod:`~.tasks` (a task as
 arrays), :mod:`~.templates` (the assigner's and composer's settings as a pytree),
-:mod:`~.assign` (the rules). Design and what is exact: ``docs/design/batched_builder.md``.
+:mod:`~.assign` (the rules), :mod:`~.gaps` (the metric's bumper gaps and TTC in every
+lane, and the lane-change verdict at decision). Design and what is exact: ``docs/design/batched_builder.md``.
 """
 
 from mpcbuilder.driving.batched.assign import (
@@ -20,6 +21,12 @@ from mpcbuilder.driving.batched.assign import (
     longitudinal,
     safety,
 )
+from mpcbuilder.driving.batched.gaps import (
+    LaneGapArrays,
+    lane_gaps,
+    nearest_centre_gaps,
+    unsafe_at_decision,
+)
 from mpcbuilder.driving.batched.neighbours import follower, lane_of, leader
 from mpcbuilder.driving.batched.observe import Perceived, observe
 from mpcbuilder.driving.batched.tasks import TaskArrays, task_arrays
@@ -28,18 +35,22 @@ from mpcbuilder.driving.batched.templates import Templates, templates
 __all__ = [
     "LATERAL",
     "LONGITUDINAL",
+    "LaneGapArrays",
     "Perceived",
     "TaskArrays",
     "Templates",
     "assign",
     "assign_batch",
     "follower",
+    "lane_gaps",
     "lane_of",
     "lateral",
     "leader",
     "longitudinal",
+    "nearest_centre_gaps",
     "observe",
     "safety",
     "task_arrays",
     "templates",
+    "unsafe_at_decision",
 ]

@@ -1,0 +1,214 @@
+"""One control step of MPC Builder (or of the direct baseline) for one episode, pure.
+
+The assigner and composer are :func:`mpcbuilder.driving.batched.assign` (one superset
+structure for every task), the switching is the library's own
+:func:`~mpcbuilder.switch_step.switched_step` (the check, Algorithm 2 and the solve) or
+:func:`~mpcbuilder.switch_step.direct_step`, the solver :func:`~mpcbuilder.solvers.mppi.mppi_step`:
+nothing of the host builder is written twice. :class:`Controller` holds the numbers a
+:class:`~mpcbuilder.driving.MPCBuilder` was configured with (templates, MPPI parameters,
+the iOCP's ρ and options) as one pytree, and its settings (switcher or not, the lesser-evil
+rule) as static fields.
+
+Two schedules for a batch of episodes. :func:`solve` is one episode's step; under ``vmap``
+the ``lax.switch`` of :func:`switched_step` becomes a selection, and every episode computes
+the three solves (target, iOCP, previous) and keeps its own. :func:`solve_batch` uses the
+superset structure instead: the target and the previous OCP have one structure, so the
+episodes that solve either are one vmapped solve of the OCP each picked; only the
+episodes whose decision is the iOCP solve it, gathered in chunks of ``chunk`` episodes
+(a ``while_loop`` over as many chunks as there are such episodes; none, most steps).
+Both give each episode what :func:`switched_step` gives it: the same decision, the same
+OCP, the same solver state and key.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from mpcbuilder._pytree import pytree_dataclass, static
+from mpcbuilder.driving.batched import Perceived, TaskArrays, Templates, assign, templates
+from mpcbuilder.driving.closed_loop.tasks import BuilderTasks, Outcome, TaskCode
+from mpcbuilder.feasibility import check_feasibility
+from mpcbuilder.solvers.mppi import MPPIState, mppi_step
+from mpcbuilder.switch_step import (
+    Mode,
+    decide,
+    direct_step,
+    intermediate,
+    iocp_weights,
+    switched_step,
+)
+
+__all__ = ["Controller", "controller", "initial_solver_state", "solve", "solve_batch"]
+
+Array = Any
+
+
+@pytree_dataclass
+class Controller:
+    """A :class:`~mpcbuilder.driving.MPCBuilder`'s configuration as one pytree.
+
+    Attributes:
+      templates: the assigner's and composer's settings
+        (:func:`~mpcbuilder.driving.batched.templates`).
+      params: the MPPI parameters.
+      rho: the switcher's iOCP weights as its compiled step takes them (the pair, or a
+        mapping with the options).
+      n_max: the iOCP step limit.
+      use_switcher, lesser_evil, include_target_cost: the builder's settings (static).
+    """
+
+    templates: Templates
+    params: Any
+    rho: Any
+    n_max: Array
+    use_switcher: bool = static(True)
+    lesser_evil: bool = static(False)
+    include_target_cost: bool = static(False)
+
+
+def controller(builder: Any) -> Controller:
+    """The :class:`Controller` of a host :class:`~mpcbuilder.driving.MPCBuilder`.
+
+    Raises:
+      ValueError: the builder's solver is not MPPI with an explicit ``noise_std`` (the
+        host step derives a default per OCP; the loop takes the builder's numbers as
+        they are).
+    """
+    switcher = builder.switcher
+    params = builder.solver.params
+    if type(builder.solver).pure_step is not mppi_step:
+        raise ValueError("the closed loop in JAX runs MPPI: give the builder an MPPI solver")
+    if params.noise_std is None:
+        raise ValueError("give the builder's MPPI an explicit noise_std (highway_builder does)")
+    return Controller(
+        templates=templates(builder.assigner, builder.composer),
+        params=params,
+        rho=switcher._rho,
+        n_max=jnp.asarray(switcher.n_max, jnp.int32),
+        use_switcher=builder.use_switcher,
+        lesser_evil=switcher.lesser_evil,
+        include_target_cost=switcher.include_target_cost,
+    )
+
+
+def _task(code: TaskCode) -> TaskArrays:
+    return TaskArrays(code.lane, code.is_lane_change)
+
+
+def initial_solver_state(c: Controller, key: Array) -> MPPIState:
+    """:meth:`MPPI.init`'s state: a zero nominal, zero previous input, the episode's key."""
+    n_u, horizon = c.templates.u_min.shape[-1], c.templates.horizon
+    zeros = jnp.zeros((horizon, n_u), jnp.float32)
+    return MPPIState(zeros, jnp.zeros((n_u,), jnp.float32), key, jnp.zeros((), jnp.int32))
+
+
+def solve(
+    c: Controller, p: Perceived, tasks: BuilderTasks, state: MPPIState
+) -> tuple[Array, Outcome, MPPIState]:
+    """The switcher's step for the episode's tasks, from the observation ``p``.
+
+    Returns:
+      ``(u, outcome, state)``: the input to apply, what :func:`~.tasks.advance` needs, and
+      the solver's next state.
+    """
+    x0, prev, target = _ocps(c, p, tasks)
+    if c.use_switcher:
+        pending = ~tasks.target.equals(tasks.task)
+        out = switched_step(
+            mppi_step,
+            c.params,
+            prev,
+            target,
+            c.rho,
+            state,
+            tasks.n_iocp,
+            c.n_max,
+            x0,
+            pending,
+            include_target_cost=c.include_target_cost,
+            lesser_evil=c.lesser_evil,
+        )
+    else:
+        out = direct_step(mppi_step, c.params, target, state, x0)
+    return out.u, _outcome(c, p, tasks, state, x0, out.mode, out.feasibility), out.solver_state
+
+
+def _ocps(c: Controller, p: Perceived, tasks: BuilderTasks) -> tuple[dict, Any, Any]:
+    x0 = dict(zip(("x", "y", "theta", "v"), p.ego.astype(jnp.float32), strict=True))
+    return (
+        x0,
+        assign(p, _task(tasks.task), c.templates),
+        assign(p, _task(tasks.target), c.templates),
+    )
+
+
+def _outcome(c, p, tasks, state, x0, mode, feas) -> Outcome:
+    back_ok, back_excess = jnp.ones((), bool), jnp.zeros((), jnp.float32)
+    if c.use_switcher and c.lesser_evil:  # the abort test's "keep the origin lane"
+        keep = assign(p, TaskArrays(tasks.task.origin, jnp.zeros((), bool)), c.templates)
+        back = check_feasibility(keep, x0, state.nominal, state.u_prev)
+        back_ok, back_excess = back.feasible, back.excess
+    return Outcome(mode, feas.feasible, feas.excess, back_ok, back_excess)
+
+
+def solve_batch(
+    c: Controller, p: Perceived, tasks: BuilderTasks, state: MPPIState, chunk: int = 8
+) -> tuple[Array, Outcome, MPPIState]:
+    """:func:`solve` for a batch (leading axis B on ``p``, ``tasks``, ``state``), with the
+    iOCP solved only where it was decided (see the module docstring).
+
+    Args:
+      chunk: episodes per iOCP solve (static); a step with ``n`` iOCP episodes runs
+        ``ceil(n / chunk)`` of them.
+    """
+    if not c.use_switcher:
+        return jax.vmap(lambda p, t, s: solve(c, p, t, s))(p, tasks, state)
+
+    def main(p, tasks, state):
+        # the OCPs are built per episode (a primitive takes no batch axis)
+        x0, prev, target = _ocps(c, p, tasks)
+        pending = ~tasks.target.equals(tasks.task)
+        mode, _, feas = decide(
+            prev, target, state, tasks.n_iocp, c.n_max, x0, pending, lesser_evil=c.lesser_evil
+        )
+        # the target and the previous OCP share the superset structure: solve the one picked
+        picked = jax.tree.map(lambda a, b: jnp.where(mode == Mode.PREV, a, b), prev, target)
+        result, new = mppi_step(c.params, picked, state, x0)
+        return result.u, new, _outcome(c, p, tasks, state, x0, mode, feas)
+
+    u, new, outcome = jax.vmap(main)(p, tasks, state)
+
+    def assisted(p, tasks, state):
+        x0, prev, target = _ocps(c, p, tasks)
+        weights = iocp_weights(c.rho, tasks.n_iocp)
+        result, s = mppi_step(
+            c.params, intermediate(prev, target, weights, c.include_target_cost), state, x0
+        )
+        return result.u, s
+
+    wanted = outcome.mode == Mode.IOCP
+    size = wanted.shape[0]
+    chunk = max(1, min(chunk, size))
+    count = jnp.sum(wanted)
+    # the iOCP episodes first, padded so that the last chunk's slice stays in bounds
+    order = jnp.argsort(~wanted, stable=True)
+    order = jnp.concatenate([order, jnp.zeros((chunk,), order.dtype)])
+
+    def body(carry):
+        i, u, new = carry
+        idx = jax.lax.dynamic_slice(order, (i * chunk,), (chunk,))
+
+        def take(tree):
+            return jax.tree.map(lambda x: x[idx], tree)
+
+        u_i, s_i = jax.vmap(assisted)(take(p), take(tasks), take(state))
+        dest = jnp.where(jnp.arange(chunk) + i * chunk < count, idx, size)  # padding: dropped
+        u = u.at[dest].set(u_i, mode="drop")
+        new = jax.tree.map(lambda a, b: a.at[dest].set(b, mode="drop"), new, s_i)
+        return i + 1, u, new
+
+    _, u, new = jax.lax.while_loop(lambda k: k[0] * chunk < count, body, (0, u, new))
+    return u, outcome, new

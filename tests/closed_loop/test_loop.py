@@ -1,0 +1,149 @@
+"""The in-graph closed loop against the highway-env loop, its two solve schedules, and its
+one compilation."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("highway_env")
+
+from mpcbuilder.driving.batched import Perceived  # noqa: E402
+from mpcbuilder.driving.closed_loop import (  # noqa: E402
+    controller,
+    episode_logs,
+    loop_settings,
+    run_episodes,
+)
+from mpcbuilder.driving.closed_loop.control import (  # noqa: E402
+    initial_solver_state,
+    solve,
+    solve_batch,
+)
+from mpcbuilder.driving.closed_loop.tasks import TaskCode, initial_tasks  # noqa: E402
+from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
+from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E402
+from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
+from mpcbuilder.driving.traffic import scene_from_env  # noqa: E402
+from mpcbuilder.switch_step import Mode  # noqa: E402
+from planner.hurried import HurriedDriverPlanner  # noqa: E402
+from planner.hurried_jax import graph_planner  # noqa: E402
+
+STEPS = 150
+TRACES = []
+
+
+def _counted(*args):
+    TRACES.append(1)  # runs once per trace
+    return run_episodes(*args)
+
+
+RUN = jax.jit(_counted)
+
+
+def _scenes(seeds):
+    adapter = HighwayAdapter(HighwayConfig())
+    scenes = []
+    for seed in seeds:
+        adapter.reset(seed)
+        scene, road = scene_from_env(adapter.unwrapped)
+        scenes.append(scene)
+    adapter.close()
+    return jax.tree.map(lambda *x: jnp.stack(x), *scenes), road
+
+
+@pytest.fixture(scope="module")
+def loop():
+    builder = highway_builder()
+    settings = dataclasses.replace(loop_settings(HighwayConfig(), "mpcbuilder"), n_steps=STEPS)
+    return settings, controller(builder)
+
+
+def test_the_loop_drives_the_highway_env_loops_episode(loop):
+    """Same seed, same scene, same MPPI key: the in-graph episode is the host's for the
+    first 150 steps (7.5 s), with the planner's decisions, the builder's counts and the
+    ego's path (float32 traffic against highway-env's float64: sub-centimetre)."""
+    settings, ctrl = loop
+    seeds = [100, 101]
+    scenes, road = _scenes(seeds)
+    planner = graph_planner(HurriedDriverPlanner())
+    out = RUN(settings, planner, ctrl, road, scenes, jnp.asarray(seeds))
+    logs = episode_logs(*out, seeds=seeds, method="mpcbuilder", dt=0.05)
+    lane_changes = 0
+    for log, seed in zip(logs, seeds, strict=True):
+        host = run_episode(
+            HighwayAdapter(HighwayConfig()),
+            HurriedDriverPlanner(),
+            highway_builder(),
+            LoopConfig(max_steps=STEPS),
+            seed=seed,
+        )
+        assert len(log.u) == len(host.u) == STEPS
+        assert [(d.step, d.command) for d in log.decisions] == [
+            (d.step, d.command) for d in host.decisions
+        ]
+        assert [d.unsafe_at_decision for d in log.decisions] == [
+            d.unsafe_at_decision for d in host.decisions
+        ]
+        assert log.builder_stats == host.builder_stats
+        assert log.task_lane == host.task_lane and log.status == host.status
+        dev = np.abs(np.array(log.ego)[:, :2] - np.array(host.ego)[:, :2]).max()
+        assert dev < 0.01, f"seed {seed}: the paths part by {dev:.4f} m"
+        np.testing.assert_allclose(np.array(log.gaps), np.array(host.gaps), atol=0.05)
+        lane_changes += host.builder_stats["lane_change_requests"]
+    assert lane_changes >= 2  # seed 100 changes lanes in these 7.5 s: not a straight drive
+
+
+def test_numbers_do_not_recompile(loop):
+    """Other seeds, scenes and planner numbers reuse the compiled episode program."""
+    settings, ctrl = loop
+    scenes, road = _scenes([100, 101])
+    _ = RUN(
+        settings, graph_planner(HurriedDriverPlanner()), ctrl, road, scenes, jnp.asarray([100, 101])
+    )
+    before = len(TRACES)
+    scenes, road = _scenes([7, 8])
+    reckless = graph_planner(HurriedDriverPlanner(recklessness=1.0))
+    out = RUN(settings, reckless, ctrl, road, scenes, jnp.asarray([7, 8]))
+    jax.block_until_ready(out[0].step)
+    assert len(TRACES) == before
+
+
+def _switching_batch():
+    """Four episodes one step into a lane change to lane 0 whose gap is taken by a car
+    alongside (infeasible): at count 0 and 3 (the iOCP), at count n_max (rejected:
+    O_prev), and one changing into the clear lane 2 (feasible: the target)."""
+    builder = highway_builder(num_samples=256)
+    ctrl = controller(builder)
+    ego = jnp.array([0.0, 4.0, 0.0, 25.0])
+    blocked = jnp.array([[2.0, 0.0, 25.0, 0.0], [60.0, 4.0, 25.0, 0.0]])
+    p = Perceived(ego, blocked, jnp.array([True, True]), jnp.array([0.0, 4.0, 8.0]))
+    tasks = initial_tasks(jnp.int32(1))
+    to = lambda lane: TaskCode(jnp.int32(1 if lane == 0 else 2), jnp.int32(lane), jnp.int32(1))  # noqa: E731
+    batch = [
+        tasks._replace(target=to(0)),
+        tasks._replace(target=to(0), n_iocp=jnp.int32(3)),
+        tasks._replace(target=to(0), n_iocp=ctrl.n_max),
+        tasks._replace(target=to(2)),
+    ]
+    stack = lambda xs: jax.tree.map(lambda *x: jnp.stack(x), *xs)  # noqa: E731
+    keys = [jax.random.key(s) for s in (1, 2, 3, 4)]
+    states = stack([initial_solver_state(ctrl, k) for k in keys])
+    return ctrl, stack([p] * 4), stack(batch), states
+
+
+@pytest.mark.parametrize("chunk", [1, 4])  # two chunks of one; one padded chunk
+def test_the_gather_schedule_is_the_select_schedule(chunk):
+    ctrl, p, tasks, states = _switching_batch()
+    u_sel, out_sel, new_sel = jax.jit(jax.vmap(lambda p, t, s: solve(ctrl, p, t, s)))(
+        p, tasks, states
+    )
+    u, out, new = jax.jit(lambda p, t, s: solve_batch(ctrl, p, t, s, chunk))(p, tasks, states)
+    assert np.asarray(out_sel.mode).tolist() == [Mode.IOCP, Mode.IOCP, Mode.PREV, Mode.TARGET]
+    assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
+    np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(new.nominal), np.asarray(new_sel.nominal), atol=1e-5)

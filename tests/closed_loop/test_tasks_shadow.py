@@ -1,0 +1,146 @@
+"""The in-graph task bookkeeping (``closed_loop.tasks``) against the host MPCBuilder.
+
+A real host episode (highway-env, the host builder, the offline planner) is run, and at
+every step the JAX :func:`request` and :func:`advance` are given the same inputs the host
+builder had (the command, the observation, the switcher's outcome as the host's switcher
+computed it): their tasks, count, feedback, statistics and status must be the host's after
+every step. This tests the rules, independently of whether the two engines' MPPI agree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("highway_env")
+
+from mpcbuilder.driving import SwitchStatus, Task  # noqa: E402
+from mpcbuilder.driving.closed_loop import codes  # noqa: E402
+from mpcbuilder.driving.closed_loop.tasks import (  # noqa: E402
+    Outcome,
+    advance,
+    continues,
+    initial_tasks,
+    request,
+)
+from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
+from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
+from mpcbuilder.feasibility import check_feasibility  # noqa: E402
+from planner.hurried import HurriedDriverPlanner  # noqa: E402
+
+CODE = {c: i for i, c in enumerate(codes.COMMANDS)}
+STATUS = {s: i for i, s in enumerate(codes.STATUSES)}
+
+_request = jax.jit(request)
+_advance = jax.jit(advance, static_argnames=("use_switcher", "lesser_evil"))
+_continues = jax.jit(continues)
+
+
+def _task(t: Task) -> tuple[int, int, int]:
+    return CODE[t.command], t.lane, t.origin
+
+
+def _jtask(t) -> tuple[int, int, int]:
+    return int(t.command), int(t.lane), int(t.origin)
+
+
+def _compare(jt, builder, where: str) -> None:
+    assert _jtask(jt.task) == _task(builder.task), where
+    assert _jtask(jt.target) == _task(builder.target), where
+    assert int(jt.last_command) == CODE[builder._last_command], where
+    assert int(jt.n_iocp) == builder._state.n_iocp, where
+    fb = builder.feedback()
+    assert bool(jt.has_feedback) == (fb is not None), where
+    if fb is not None:
+        assert int(jt.feedback_command) == CODE[fb.command], where
+        assert int(jt.feedback_status) == STATUS[fb.status], where
+    assert np.asarray(jt.stats).tolist() == list(dataclasses.astuple(builder.stats)), where
+
+
+def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = True) -> dict:
+    """Run the host loop's cadence for ``steps`` steps, shadowed by the JAX rules."""
+    adapter = HighwayAdapter(HighwayConfig())
+    builder = highway_builder(num_samples=256, use_switcher=use_switcher)
+    planner = HurriedDriverPlanner(recklessness=recklessness)
+    obs = adapter.reset(seed)
+    planner.reset(seed)
+    builder.reset(obs, key=seed)
+    seen: dict = {}
+    spy_step = builder.switcher.step
+
+    def spy(prev, target, state, x0):
+        res, new = spy_step(prev, target, state, x0)
+        seen.update(res=res, before=state, x0=x0)
+        return res, new
+
+    builder.switcher.step = spy
+    centres = jnp.asarray(obs.lane_centers, jnp.float32)
+    jt = initial_tasks(jnp.int32(obs.ego_lane))
+    since, modes = None, set()
+    for k in range(steps):
+        y = jnp.float32(obs.ego[1])
+        if since is None or since >= 30:
+            fb = builder.feedback() if use_switcher else None
+            command = planner.plan(obs, fb).command
+            code = jnp.int32(CODE[command])
+            assert bool(_continues(jt, code, y, centres)) == builder.continues(command, obs)
+            builder.request(command, obs)
+            jt = _request(jt, code, y, centres)
+            _compare(jt, builder, f"seed {seed} step {k} after request {command}")
+            since = 0
+        origin = builder.task.origin
+        u, report = builder.step(obs)
+        res, before = seen["res"], seen["before"]
+        keep = builder.composer(builder.assigner.assign(Task.keep(origin), obs))
+        back = check_feasibility(keep, seen["x0"], before.solver.nominal, before.solver.u_prev)
+        out = Outcome(
+            jnp.int32(int(res.mode)),
+            jnp.bool_(res.feasible),
+            jnp.float32(res.feasibility.excess),
+            back.feasible,
+            back.excess,
+        )
+        jt, status = _advance(
+            jt,
+            out,
+            y,
+            jnp.int32(obs.ego_lane),
+            centres,
+            use_switcher=use_switcher,
+            lesser_evil=builder.switcher.lesser_evil,
+        )
+        where = f"seed {seed} step {k} after step ({res.mode.name})"
+        _compare(jt, builder, where)
+        assert int(status) == STATUS[report.status], where
+        modes.add(res.mode.name)
+        since += report.status is not SwitchStatus.ASSISTED
+        obs, info = adapter.step(float(u[0]), float(u[1]))
+        if info.done:
+            break
+    adapter.close()
+    return {"stats": dataclasses.asdict(builder.stats), "modes": modes}
+
+
+def test_rules_follow_the_host_builder_step_by_step():
+    totals: dict = {}
+    modes: set = set()
+    # seed 105 at recklessness 1: a direct acceptance, an assisted and a rejected lane
+    # change, the lesser-evil rule, declined aborts, an IDLE mid-manoeuvre, a completion
+    for seed, recklessness in ((105, 1.0),):
+        out = _shadow(seed, recklessness, 700)
+        for name, value in out["stats"].items():
+            totals[name] = totals.get(name, 0) + value
+        modes |= out["modes"]
+    # the shadowed episodes went through the paths the rules have (not vacuous)
+    assert {"TARGET", "IOCP"} <= modes, modes
+    for name in ("completed", "assisted", "rejected", "lesser_evil", "abort_declined"):
+        assert totals[name] > 0, totals
+
+
+def test_direct_mode_rules_follow_the_host_builder():
+    out = _shadow(103, 1.0, 250, use_switcher=False)
+    assert out["stats"]["accepted_directly"] > 0, out["stats"]
