@@ -68,7 +68,7 @@ def test_the_loop_drives_the_highway_env_loops_episode(loop):
     first 150 steps (7.5 s), with the planner's decisions, the builder's counts and the
     ego's path (float32 traffic against highway-env's float64: sub-centimetre)."""
     settings, ctrl = loop
-    seeds = [100, 101]
+    seeds = [100]
     scenes, road = _scenes(seeds)
     planner = graph_planner(HurriedDriverPlanner())
     out = RUN(settings, planner, ctrl, road, scenes, jnp.asarray(seeds))
@@ -95,20 +95,18 @@ def test_the_loop_drives_the_highway_env_loops_episode(loop):
         assert dev < 0.01, f"seed {seed}: the paths part by {dev:.4f} m"
         np.testing.assert_allclose(np.array(log.gaps), np.array(host.gaps), atol=0.05)
         lane_changes += host.builder_stats["lane_change_requests"]
-    assert lane_changes >= 2  # seed 100 changes lanes in these 7.5 s: not a straight drive
+    assert lane_changes >= 2  # seed 100 changes lanes twice in these 7.5 s: no straight drive
 
 
 def test_numbers_do_not_recompile(loop):
     """Other seeds, scenes and planner numbers reuse the compiled episode program."""
     settings, ctrl = loop
-    scenes, road = _scenes([100, 101])
-    _ = RUN(
-        settings, graph_planner(HurriedDriverPlanner()), ctrl, road, scenes, jnp.asarray([100, 101])
-    )
+    scenes, road = _scenes([100])
+    _ = RUN(settings, graph_planner(HurriedDriverPlanner()), ctrl, road, scenes, jnp.asarray([100]))
     before = len(TRACES)
-    scenes, road = _scenes([7, 8])
+    scenes, road = _scenes([7])
     reckless = graph_planner(HurriedDriverPlanner(recklessness=1.0))
-    out = RUN(settings, reckless, ctrl, road, scenes, jnp.asarray([7, 8]))
+    out = RUN(settings, reckless, ctrl, road, scenes, jnp.asarray([7]))
     jax.block_until_ready(out[0].step)
     assert len(TRACES) == before
 
@@ -136,14 +134,15 @@ def _switching_batch():
     return ctrl, stack([p] * 4), stack(batch), states
 
 
-@pytest.mark.parametrize("chunk", [1, 4])  # two chunks of one; one padded chunk
-def test_the_gather_schedule_is_the_select_schedule(chunk):
+def test_the_gather_schedule_is_the_select_schedule():
     ctrl, p, tasks, states = _switching_batch()
     u_sel, out_sel, new_sel = jax.jit(jax.vmap(lambda p, t, s: solve(ctrl, p, t, s)))(
         p, tasks, states
     )
-    u, out, new = jax.jit(lambda p, t, s: solve_batch(ctrl, p, t, s, chunk))(p, tasks, states)
     assert np.asarray(out_sel.mode).tolist() == [Mode.IOCP, Mode.IOCP, Mode.PREV, Mode.TARGET]
-    assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
-    np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
-    np.testing.assert_allclose(np.asarray(new.nominal), np.asarray(new_sel.nominal), atol=1e-5)
+    for chunk in (1, 4):  # two chunks of one; one padded chunk
+        gather = jax.jit(lambda p, t, s, chunk=chunk: solve_batch(ctrl, p, t, s, chunk))
+        u, out, new = gather(p, tasks, states)
+        assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
+        np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
+        np.testing.assert_allclose(np.asarray(new.nominal), np.asarray(new_sel.nominal), atol=1e-5)

@@ -1,21 +1,28 @@
 """Real, unscripted decisions of a language model, replayed bit for bit with no server.
 
-``tests/data/smollm2/`` holds what SmolLM2-135M-Instruct (the local planner's default
-model, served by llama.cpp on 127.0.0.1) answered in two 15 s episodes on seed 101 (the
-ego starts in lane 2): LVLM-MPCBuilder and LVLM2MPC, recorded with
+``tests/data/smollm2/<machine>/`` holds what SmolLM2-135M-Instruct (the local planner's
+default model, served by llama.cpp on 127.0.0.1) answered in two 15 s episodes on seed 101
+(the ego starts in lane 2): LVLM-MPCBuilder and LVLM2MPC, recorded with
 
     python benchmarks/paper_table.py --planner local --seeds 101 \\
-        --methods mpcbuilder direct --steps 300 --record tests/data/smollm2 \\
+        --methods mpcbuilder direct --steps 300 --record tests/data/smollm2/<machine> \\
         --out runs/smollm2_short --workers 1 --minimal-warmup
 
-and the episodes' rows (``episodes.jsonl``) as that run wrote them. Replaying asks the
+and the episodes' rows (``episodes.jsonl``, copied from ``--out``) as that run wrote them.
+``<machine>`` is :func:`machine_tag` (CPU vendor and vector ISA): XLA:CPU compiles for
+the CPU it runs on, and its float results differ in the last bits between an AVX-512
+Intel and an AVX2 AMD core, and in closed loop such a difference grows until an
+observation in a prompt rounds the other way: another prompt (the Intel recording misses
+on the AMD machine). The same machine class reproduces its recording bit for
+bit; a machine with none skips (the reason says how to record one). Replaying asks the
 recording for every prompt: a prompt that differs in one character (one observation off
 by 0.05 m, one token of the memory) is not in it, and the replay stops with
 ``ReplayMissError``. So a replay that finishes has reproduced every decision, and its
 outcomes must be the recorded ones.
 
 What the model did there (the rows): it asked for LANE_LEFT at every decision. LVLM2MPC
-executed two lane changes into traffic and collided 3.6 s in; LVLM-MPCBuilder (n_max = 100,
+executed two lane changes into traffic and collided 3.6 s in (3.45 s in the AMD
+recording); LVLM-MPCBuilder (n_max = 100,
 the lesser-evil rule; re-recorded when those became the highway defaults) assisted one
 request, rejected one, aborted one lane change that turned infeasible, and drove the 15 s
 without contact.
@@ -24,6 +31,7 @@ without contact.
 from __future__ import annotations
 
 import json
+import platform
 from pathlib import Path
 
 import pytest
@@ -33,7 +41,25 @@ pytest.importorskip("highway_env")
 from benchmarks.experiment.conditions import MAIN, PlannerChoice, episode_specs  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "smollm2"
+RECORDINGS = Path(__file__).resolve().parents[1] / "data" / "smollm2"
+
+
+def machine_tag() -> str:
+    """``<vendor>-<vector ISA>`` of this CPU (``intel-avx512``, ``amd-avx2``, ...)."""
+    info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    vendor = {"GenuineIntel": "intel", "AuthenticAMD": "amd"}.get(
+        next(
+            (ln.split(":")[1].strip() for ln in info.splitlines() if ln.startswith("vendor_id")), ""
+        ),
+        platform.machine().lower() or "unknown",
+    )
+    flags = set(
+        next((ln.split(":")[1].split() for ln in info.splitlines() if ln.startswith("flags")), [])
+    )
+    isa = "avx512" if "avx512f" in flags else "avx2" if "avx2" in flags else "other"
+    return f"{vendor}-{isa}"
+
+
 OUTCOMES = (
     "success",
     "collision",
@@ -52,7 +78,22 @@ OUTCOMES = (
 )
 
 
+def test_the_machine_tags_of_the_recordings():
+    tags = sorted(p.name for p in RECORDINGS.iterdir() if p.is_dir())
+    assert tags == ["amd-avx2", "intel-avx512"]
+    for tag in tags:
+        rows = (RECORDINGS / tag / "episodes.jsonl").read_text().splitlines()
+        assert {json.loads(r)["method"] for r in rows} == {"mpcbuilder", "direct"}
+
+
 def test_recorded_real_model_decisions_replay_bit_for_bit():
+    tag = machine_tag()
+    DATA = RECORDINGS / tag
+    if not DATA.is_dir():
+        pytest.skip(
+            f"machine: no SmolLM2 recording for this CPU ({tag}): XLA:CPU's floats differ "
+            "by CPU; record one with the command in this module's docstring"
+        )
     recorded = {}
     for line in (DATA / "episodes.jsonl").read_text().splitlines():
         row = json.loads(line)
