@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 
 from benchmarks.experiment.jax_engine import METHODS, JaxEngine
 from benchmarks.experiment.seeds import SEEDS
+from benchmarks.experiment.settings import default_workers
 
 COUNTS = (
     "lane_change_decisions",
@@ -38,13 +38,6 @@ COUNTS = (
     "lesser_evil",
     "travel_distance_m",
 )
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def summary(rows: list[dict]) -> dict:
@@ -121,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.batch < 1:
         ap.error("--batch must be >= 1")
     results: dict = {}
-    cores = _cores()
+    cores = default_workers()
     for method in args.methods:
         engine = JaxEngine.paper(
             method,

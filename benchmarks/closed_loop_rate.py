@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import time
 
 import jax
@@ -25,19 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.experiment.jax_engine import spawn_scenes
+from benchmarks.experiment.settings import default_workers
 from mpcbuilder.driving.closed_loop import controller, loop_settings, run_episodes
 from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
 from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
 from mpcbuilder.driving.envs.highway_setup import highway_builder
 from planner.hurried import HurriedDriverPlanner
 from planner.hurried_jax import graph_planner
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        return os.cpu_count() or 1
 
 
 def host_rate(seeds: list[int], steps: int) -> dict:
@@ -95,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--schedules", nargs="+", default=["gather", "select"])
     ap.add_argument("--chunk", type=int, default=8)
     args = ap.parse_args(argv)
-    cores = _cores()
+    cores = default_workers()
     per_episode = 1000  # a 50 s episode
     host = host_rate(list(range(100, 100 + args.host_episodes)), args.steps)
     host_eph = 3600.0 / (host["s_per_step"] * per_episode * cores)

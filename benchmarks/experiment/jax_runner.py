@@ -32,7 +32,7 @@ from pathlib import Path
 from benchmarks.experiment.conditions import EpisodeSpec
 from benchmarks.experiment.records import Appender, failure_record
 from benchmarks.experiment.runner import ExperimentResult, pending_specs
-from benchmarks.experiment.settings import RunSettings
+from benchmarks.experiment.settings import RunSettings, default_workers
 
 __all__ = ["check_specs", "run_experiment_jax"]
 
@@ -100,7 +100,7 @@ def run_experiment_jax(
     ident = {
         "pid": os.getpid(),
         "host": socket.gethostname(),
-        "cores": len(os.sched_getaffinity(0)),
+        "cores": default_workers(),
     }
     failed: list[tuple[EpisodeSpec, str]] = []
     ran = 0

@@ -101,7 +101,6 @@ class LoopSettings:
     Attributes:
       dt: control period [s] (one traffic frame: simulation = policy frequency).
       perception_range: the adapter's range [m].
-      lane_width: [m].
       a_range, steer_range: highway-env's action box ``(low, high)`` [m/s^2], [rad].
       n_steps: control steps per episode (static).
       control_steps_per_plan: non-iOCP steps between plans (static).
@@ -112,7 +111,6 @@ class LoopSettings:
 
     dt: Array
     perception_range: Array
-    lane_width: Array
     a_range: Array
     steer_range: Array
     n_steps: int = static(1000)
@@ -131,7 +129,6 @@ def loop_settings(config: Any, method: str, control_steps_per_plan: int = 30) ->
     return LoopSettings(
         dt=jnp.asarray(config.dt, f32),
         perception_range=jnp.asarray(config.perception_range, f32),
-        lane_width=jnp.asarray(4.0, f32),
         a_range=jnp.asarray(config.acceleration_range, f32),
         steer_range=jnp.asarray(config.steering_range, f32),
         n_steps=config.n_steps,
@@ -196,7 +193,7 @@ def scene_record(settings: LoopSettings, scene: Scene, road: Road) -> tuple[Scen
     """The observation's record (time aside), the observation and its gaps in every lane
     (what the planner reads)."""
     p = observe(scene, road, settings.perception_range)
-    gaps = lane_gaps(p, settings.lane_width)
+    gaps = lane_gaps(p, road.width)
     lane = lane_of(p.ego[1], p.lane_centers)
     rec = SceneRecord(
         p.ego,
