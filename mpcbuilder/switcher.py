@@ -257,6 +257,13 @@ class Switcher:
                 self._rho["guard"] = np.float32(self.iocp_guard)
 
     @property
+    def weights(self) -> Any:
+        """The iOCP's weights as the compiled step takes them: the ``(rho_g, rho_h)`` pair,
+        or a mapping with ``"rho"`` and the options set (``"growth"``, ``"margin"``,
+        ``"guard"``), for callers that run :func:`switched_step` themselves."""
+        return self._rho
+
+    @property
     def compilations(self) -> int:
         """Compilations so far in this switcher's (possibly shared) step cache."""
         return self._step.compilations

@@ -9,7 +9,8 @@ build, so that a batch of episodes in different tasks is one compiled, vmapped p
 :mod:`~.neighbours` (lane membership, leader, follower), :mod:`~.tasks` (a task as
 arrays), :mod:`~.templates` (the assigner's and composer's settings as a pytree),
 :mod:`~.assign` (the rules), :mod:`~.gaps` (the metric's bumper gaps and TTC in every
-lane, and the lane-change verdict at decision). Design and what is exact: ``docs/design/batched_builder.md``.
+lane, and the lane-change verdict at decision). Design and what is exact:
+``docs/design/batched_builder.md``.
 """
 
 from mpcbuilder.driving.batched.assign import (

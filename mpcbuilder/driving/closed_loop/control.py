@@ -86,7 +86,7 @@ def controller(builder: Any) -> Controller:
     return Controller(
         templates=templates(builder.assigner, builder.composer),
         params=params,
-        rho=switcher._rho,
+        rho=switcher.weights,
         n_max=jnp.asarray(switcher.n_max, jnp.int32),
         use_switcher=builder.use_switcher,
         lesser_evil=switcher.lesser_evil,
