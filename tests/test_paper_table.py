@@ -470,6 +470,29 @@ def test_beyond_paper_conditions_change_only_the_episodes_they_concern():
     assert [c.name for c in paper_table.conditions_for(args)] == ["main", "literal_euclidean"]
 
 
+def test_controller_options_reach_the_builder_only_where_set():
+    from benchmarks.experiment.factories import make_builder
+
+    main = {s.method: s for s in episode_specs([CONDITIONS["main"]], [100])}
+    for name, field, value in (
+        ("braking_leader", "leader_decel", 4.0),
+        ("ess_floor", "min_ess", 0.01),
+    ):
+        specs = episode_specs([CONDITIONS[name]], [100])
+        assert [s.method for s in specs] == ["mpcbuilder", "direct"]
+        for s in specs:
+            assert s.builder[field] == value and s.key != main[s.method].key
+            assert field not in main[s.method].builder  # earlier rows keep their keys
+    b = make_builder(episode_specs([CONDITIONS["braking_leader"]], [100])[1])
+    assert float(b.assigner.adaptive_cruise.leader_decel) == 4.0
+    assert float(make_builder(main["direct"]).assigner.adaptive_cruise.leader_decel) == 0.0
+    b = make_builder(episode_specs([CONDITIONS["ess_floor"]], [100])[0])
+    assert float(b.solver.params.min_ess) == pytest.approx(0.01) and b.solver.params.ess_floor
+    args = paper_table.parse_args(["--braking-leader", "--ess-floor"])
+    names = [c.name for c in paper_table.conditions_for(args)]
+    assert names == ["main", "braking_leader", "ess_floor"]
+
+
 def test_the_experiment_s_n_max_is_the_highway_builder_s():
     from mpcbuilder.driving.envs.highway_setup import HIGHWAY_N_MAX, highway_builder
 

@@ -312,6 +312,73 @@ def test_closing_speed_margin_changes_feasibility(make_stage, evaluate):
     close(evaluate(kbm + braking, stage)[1][2], 1.125)
 
 
+def _acc_margin(v, v_lead, brake, leader, make_stage, evaluate):
+    """The ACC's safety margin beyond d_safe_acc at ego speed v (gap 0 so g = d_safe)."""
+    kbm = KinematicBicycle()
+    acc = AdaptiveCruise(
+        x_lead=0.0,
+        v_lead=v_lead,
+        d_safe_acc=10.0,
+        brake_decel=brake,
+        leader_decel=leader,
+        weights=Q_LON,
+    )
+    stage = make_stage(kbm, dict(x=0.0, y=0.0, theta=0.0, v=v), (0.0, 0.0))
+    return float(evaluate(kbm + acc, stage)[1][2]) - 10.0
+
+
+@pytest.mark.parametrize(
+    "v, v_lead, leader, margin",
+    [
+        (30.0, 10.0, 0.0, 20.0**2 / 8.0),  # constant-speed leader: 50 m, as before
+        (30.0, 10.0, 4.0, (900.0 - 100.0) / 8.0),  # brakes as hard as the ego: 100 m
+        # b_l = 2: the ego would match its speed after 20 / 2 = 10 s, the leader stops
+        # after 10 / 2 = 5 s: the stopping distances, 900 / 8 - 100 / 4 = 87.5 m.
+        (30.0, 10.0, 2.0, 112.5 - 25.0),
+        # b_l = 2, closing at 5: matched after 5 / 2 = 2.5 s, the leader still at 20 m/s:
+        # 5^2 / (2 * 2) = 6.25 m.
+        (30.0, 25.0, 2.0, 6.25),
+        (20.0, 25.0, 4.0, 0.0),  # slower than the leader, both braking alike: none
+        # The leader brakes harder than the ego can: it stops first, 625 / 8 - 400 / 12.
+        (25.0, 20.0, 6.0, 78.125 - 400.0 / 12.0),
+    ],
+)
+def test_adaptive_cruise_braking_leader_margin_by_hand(
+    v, v_lead, leader, margin, make_stage, evaluate
+):
+    close(_acc_margin(v, v_lead, 4.0, leader, make_stage, evaluate), margin, rtol=1e-5, atol=1e-3)
+
+
+def test_adaptive_cruise_braking_leader_needs_a_brake_margin(make_stage, evaluate):
+    """Table I's form (brake_decel = inf) has no margin whatever the leader does."""
+    assert _acc_margin(30.0, 10.0, float("inf"), 4.0, make_stage, evaluate) == 0.0
+    assert _acc_margin(30.0, 0.0, float("inf"), 0.0, make_stage, evaluate) == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    v=st.floats(0.0, 35.0),
+    v_lead=st.floats(0.0, 35.0),
+    leader=st.floats(0.0, 8.0),
+)
+def test_adaptive_cruise_margin_is_the_closest_approach_of_two_braking_cars(
+    v, v_lead, leader, make_stage, evaluate
+):
+    """The margin equals the least gap change of the ego braking at 4 m/s^2 and its
+    leader braking at ``leader`` until each stops, found by stepping both cars in time."""
+    dt, b = 1e-3, 4.0
+    t = np.arange(0.0, 40.0, dt)
+    x_ego = np.where(t < v / b, v * t - b * t**2 / 2, v**2 / (2 * b))
+    if leader > 0:
+        stop = v_lead / leader
+        x_lead = np.where(t < stop, v_lead * t - leader * t**2 / 2, v_lead**2 / (2 * leader))
+    else:
+        x_lead = v_lead * t
+    closest = max(0.0, float(np.max(x_ego - x_lead)))
+    margin = _acc_margin(v, v_lead, b, leader, make_stage, evaluate)
+    close(margin, closest, rtol=1e-3, atol=0.02)
+
+
 # ----------------------------------------------------------------------------------------
 # PV
 # ----------------------------------------------------------------------------------------

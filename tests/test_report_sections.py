@@ -46,3 +46,45 @@ def test_near_miss_and_definition_tables_show_the_worst_case_and_dashes_for_old_
     )
     lines = metric_choices(aggs, [CONDITIONS["main"]])
     assert "| `main` | LVLM-MPCBuilder | 2 | – | – | ∞ | 7 | 1 | 0 |" in lines
+
+
+def _episode(seed, collision, distance, executed=2, safe=2, offroad=False):
+    return {
+        "seed": seed,
+        "collision": collision,
+        "offroad": offroad,
+        "travel_distance_m": distance,
+        "lane_changes_executed": executed,
+        "safe_lane_changes": safe,
+    }
+
+
+def test_options_are_compared_with_main_seed_by_seed():
+    from benchmarks.experiment.options_report import option_conditions, options_section
+
+    main = [_episode(1, True, 100.0, 2, 1), _episode(2, False, 900.0), _episode(3, False, 800.0)]
+    braking = [_episode(1, False, 880.0), _episode(2, False, 910.0), _episode(3, True, 300.0)]
+    groups = {
+        ("main", "mpcbuilder"): {"rows": main},
+        ("braking_leader", "mpcbuilder"): {"rows": braking + [_episode(4, True, 0.0)]},
+    }
+    conditions = [CONDITIONS[c] for c in ("main", "no_iocp", "braking_leader", "ess_floor")]
+    assert [c.name for c in option_conditions(conditions)] == ["braking_leader", "ess_floor"]
+    lines = options_section(groups, conditions)
+    # seeds 1..3 only (seed 4 has no main episode); seed 1's collision gone, seed 3's new;
+    # 1 unsafe of 6 executed: Wilson's upper bound (1/6 + z^2/12 + z sqrt(5/216 + z^2/144))
+    # / (1 + z^2/6) with z = 1.96 is 56 %; 0 of 6: 39 %. The distance differences 780, 10
+    # and -500 have the mean 96.7.
+    (table_row,) = [x for x in lines if x.startswith("| LVLM-MPCBuilder")]
+    cells = [c.strip() for c in table_row.strip("|").split("|")]
+    assert cells[:7] == [
+        "LVLM-MPCBuilder",
+        "`braking_leader`",
+        "3",
+        "1 → 1",
+        "1 / 1",
+        "0 → 0",
+        "1/6 (≤ 56 %) → 0/6 (≤ 39 %)",
+    ]
+    assert cells[7].startswith("96.7 [") and cells[8] == "3"
+    assert options_section(groups, conditions[:2]) == []  # no option run: no section

@@ -9,12 +9,11 @@ from pathlib import Path
 from benchmarks.experiment.conditions import (
     CONDITIONS,
     METHODS,
-    PLANNER_KINDS,
     Condition,
-    PlannerChoice,
     literal_part_condition,
     sweep_condition,
 )
+from benchmarks.experiment.planner_choice import PLANNER_KINDS, PlannerChoice
 from benchmarks.experiment.seeds import QUICK_SEEDS, RECKLESSNESS_SWEEP, SCALE_SEED_START
 
 #: ``--quick``: control steps per episode and default workers.
@@ -103,6 +102,18 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "--algorithm2",
         action="store_true",
         help="add LVLM-MPCBuilder with Algorithm 2 as written (no lesser-evil rule)",
+    )
+    what.add_argument(
+        "--braking-leader",
+        action="store_true",
+        help="add both MPC methods with an ACC safety distance that allows for the leader "
+        "braking at 4 m/s^2 (beyond the paper)",
+    )
+    what.add_argument(
+        "--ess-floor",
+        action="store_true",
+        help="add both MPC methods with MPPI's effective-sample-size floor at 1%% of K "
+        "(beyond the paper)",
     )
     what.add_argument(
         "--feasibility-menu",
@@ -294,6 +305,10 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["algorithm2"])
     if args.feasibility_menu:
         out.append(CONDITIONS["menu"])
+    if args.braking_leader:
+        out.append(CONDITIONS["braking_leader"])
+    if args.ess_floor:
+        out.append(CONDITIONS["ess_floor"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

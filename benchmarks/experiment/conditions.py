@@ -37,6 +37,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from benchmarks.experiment.planner_choice import PlannerChoice
+
 #: Bump when the protocol changes in a way the spec does not capture, so that old JSONL
 #: rows stop matching (resume would otherwise mix them with new ones).
 PROTOCOL_VERSION = 1
@@ -83,6 +85,12 @@ class Condition:
         highway-env ships.
       feasibility_menu: MPC Builder checks every command before each decision and the
         planner sees the verdicts (beyond the paper; LVLM-MPCBuilder only).
+      leader_decel: the ACC's safety distance allows for the leader braking this hard
+        [m/s^2] (:class:`~mpcbuilder.primitives.AdaptiveCruise`; 0: a constant-speed
+        leader, as the tuned configuration has it).
+      engage_at_safe_distance: the ACC takes over once its safety distance reaches the
+        leader (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at ``2 d_ref``).
+      min_ess: MPPI's effective-sample-size floor, a fraction of K (0: none).
     """
 
     name: str
@@ -95,6 +103,9 @@ class Condition:
     feasibility_menu: bool = False
     lesser_evil: bool = True
     ego_target_speed: float | None = None
+    leader_decel: float = 0.0
+    engage_at_safe_distance: bool = False
+    min_ess: float = 0.0
 
 
 #: The paper's main setting (Table II).
@@ -141,8 +152,40 @@ ALGORITHM2 = Condition(
     lesser_evil=False,
 )
 
+#: Beyond the paper: the ACC's safety distance allows for a leader that brakes as hard as
+#: the ego is assumed to (4 m/s^2), instead of one at constant speed, and the ACC takes
+#: over as soon as that distance reaches the leader. The rear-end collisions found at scale
+#: were behind leaders braking from ~18 to ~5 m/s (docs/design/closed_loop.md).
+BRAKING_LEADER = Condition(
+    "braking_leader",
+    "the ACC allows for a leader braking at 4 m/s^2 and engages at its safety distance "
+    "(beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    leader_decel=4.0,
+    engage_at_safe_distance=True,
+)
+#: Beyond the paper: MPPI raises its temperature until 1 % of the samples carry weight,
+#: so that the warm start cannot take all the weight for many steps in a row.
+ESS_FLOOR = Condition(
+    "ess_floor",
+    "MPPI keeps an effective sample size of at least 1 % of K (beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    min_ess=0.01,
+)
+
 CONDITIONS: dict[str, Condition] = {
-    c.name: c for c in (MAIN, NO_SAFETY, NO_IOCP, LITERAL, MENU, EGO_SEEN, ALGORITHM2)
+    c.name: c
+    for c in (
+        MAIN,
+        NO_SAFETY,
+        NO_IOCP,
+        LITERAL,
+        MENU,
+        EGO_SEEN,
+        ALGORITHM2,
+        BRAKING_LEADER,
+        ESS_FLOOR,
+    )
 }
 
 
@@ -166,47 +209,6 @@ def sweep_condition(recklessness: float) -> Condition:
         f"offline planner with recklessness {recklessness:g}",
         recklessness=float(recklessness),
     )
-
-
-#: Planners the experiment can use.
-PLANNER_KINDS: tuple[str, ...] = ("offline", "local", "openai", "replay")
-
-
-@dataclasses.dataclass(frozen=True)
-class PlannerChoice:
-    """Which planner the experiment uses (the same one for every method).
-
-    Attributes:
-      kind: ``"offline"`` (the emulation, :class:`planner.hurried.HurriedDriverPlanner`),
-        ``"openai"`` (an OpenAI-compatible endpoint), ``"local"`` (a packaged model on a
-        local llama.cpp server, :mod:`planner.local`) or ``"replay"`` (a recording).
-      model, base_url, api_key_env: the endpoint (``openai``; ``model`` also for local
-        and replay).
-      vision: send the bird's-eye-view image (the paper's LVLM saw it; ``local`` never).
-      record_dir: ``openai`` and ``local``: record every episode's exchanges to
-        ``record_dir/<recording stem>.jsonl`` (a side effect, not part of the episode key).
-      recording_dir: ``replay``: where those recordings are.
-      gguf: ``local``: a ``.gguf`` file instead of the packaged model.
-      llm_threads, llm_ctx: ``local``: server threads (None: one per server core) and
-        context size; they change speed, not answers, so they are not in the key.
-    """
-
-    kind: str = "offline"
-    model: str = "gpt-4o"
-    base_url: str = "https://api.openai.com/v1"
-    api_key_env: str = "OPENAI_API_KEY"
-    vision: bool = True
-    record_dir: str | None = None
-    recording_dir: str | None = None
-    gguf: str | None = None
-    llm_threads: int | None = None
-    llm_ctx: int = 4096
-
-    def __post_init__(self) -> None:
-        if self.kind not in PLANNER_KINDS:
-            raise ValueError(f"planner kind must be one of {PLANNER_KINDS}, got {self.kind!r}")
-        if self.kind == "replay" and not self.recording_dir:
-            raise ValueError("the replay planner needs recording_dir")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -349,6 +351,13 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         if condition.feasibility_menu:  # only when on: the paper's keys stay as they were
             out["menu"] = True
         out["lesser_evil"] = bool(condition.lesser_evil)
+    # Only when set: the keys of the rows run before these options stay as they were.
+    if condition.leader_decel:
+        out["leader_decel"] = float(condition.leader_decel)
+    if condition.engage_at_safe_distance:
+        out["engage_at_safe_distance"] = True
+    if condition.min_ess:
+        out["min_ess"] = float(condition.min_ess)
     return out
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 from benchmarks.experiment.aggregate import aggregate, group_rows
 from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, Condition, EpisodeSpec
+from benchmarks.experiment.options_report import options_section
 from benchmarks.experiment.paper_tables import fig7, sweep_table, table2, table3
 from benchmarks.experiment.paper_values import PAPER
 from benchmarks.experiment.planner_report import (
@@ -129,6 +130,7 @@ def render_report(
         out += [f"![success and safe-LC rate per method]({SAFETY_PNG})", ""]
     out += planner_section(groups)
     out += menu_section(groups)
+    out += options_section(groups, conditions)
     mine = {m: groups[("main", m)]["rows"] for m in METHODS if ("main", m) in groups}
     out += comparison_section(mine, meta.get("compare") or {}, PAPER["table2"])
     if any(c.name == "no_safety" for c in conditions):

@@ -9,7 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, EpisodeSpec, PlannerChoice
+from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, EpisodeSpec
+from benchmarks.experiment.planner_choice import PlannerChoice
 from benchmarks.experiment.records import load_rows
 
 __all__ = ["comparisons", "planner_description", "print_headline"]

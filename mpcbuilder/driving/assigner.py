@@ -65,6 +65,13 @@ class HighwayAssigner:
         fields are overwritten at every step). ``vehicles.n_slots`` fixes the slot count.
       perception_range: vehicles farther than this from the ego [m] are ignored, default 60
         (MPPI's 1 s horizon covers ~30 m; 60 m keeps a margin for closing speeds).
+      engage_at_safe_distance: the ACC takes over from constant speed when the ego lane's
+        leader is within ``max(2 d_ref, d_safe + d_ref)`` (centre to centre) instead of
+        ``2 d_ref``, with ``d_ref = d_acc + time_gap * v`` and ``d_safe`` the ACC's
+        safety distance now (:meth:`AdaptiveCruise.safety_distance`): a safety distance
+        longer than the reach (a fast ego behind a slow queue, a leader allowed to brake)
+        would otherwise be violated at the first step the ACC sees it. Default False
+        (the paper's rule, ``2 d_ref``).
     """
 
     lane_keep: LaneKeep = dataclasses.field(default_factory=LaneKeep)
@@ -73,6 +80,7 @@ class HighwayAssigner:
     adaptive_cruise: AdaptiveCruise = dataclasses.field(default_factory=AdaptiveCruise)
     vehicles: SurroundingVehicles = dataclasses.field(default_factory=SurroundingVehicles)
     perception_range: float = 60.0
+    engage_at_safe_distance: bool = False
 
     def assign(self, task: Task, obs: Observation) -> Assignment:
         """Select and parameterise the primitives for ``task`` now."""
@@ -95,7 +103,13 @@ class HighwayAssigner:
         leader = obs.leader(obs.ego_lane)
         acc = self.adaptive_cruise
         d_ref = float(acc.d_acc) + float(acc.time_gap) * float(obs.ego[3])
-        if leader is not None and leader[0] - obs.ego[0] <= 2.0 * d_ref:
+        if leader is None:
+            return self.constant_speed
+        reach = 2.0 * d_ref
+        if self.engage_at_safe_distance:
+            safe = float(acc.safety_distance(np.float64(obs.ego[3]), np.float64(leader[2])))
+            reach = max(reach, safe + d_ref)
+        if leader[0] - obs.ego[0] <= reach:
             return dataclasses.replace(acc, x_lead=float(leader[0]), v_lead=float(leader[2]))
         return self.constant_speed
 

@@ -73,7 +73,15 @@ class AdaptiveCruise(Primitive):
     ``||x - x_pv - d_acc||``, whose sign only works for a leader behind; the gap to a
     leader ahead is ``x_pv - x``, which is what is tracked here.
     ``g = [a_min - a, a - a_max, d_safe(v) - (x_pv - x)]`` with
-    ``d_safe(v) = d_safe_acc + max(0, v - v_lead)^2 / (2 * brake_decel)``. With the default
+    ``d_safe(v) = d_safe_acc + max(0, v - v_lead)^2 / (2 * brake_decel)``: the distance
+    the ego needs to brake down to the leader's speed at ``brake_decel``. With
+    ``leader_decel = b_l > 0`` the leader may brake too, at ``b_l``, from now on: the
+    margin is then the least distance between the two cars while both brake,
+    ``closing^2 / (2 (b - b_l))`` if the ego matches the leader's speed before the leader
+    stops, else the difference of the stopping distances ``v^2 / 2b - v_lead^2 / 2b_l``
+    (``b_l = b`` is the responsibility-sensitive-safety distance without reaction time).
+    The leader's prediction ``x_pv`` stays at constant speed; only the margin assumes its
+    braking, which a 1 s horizon does not see by itself. With the default
     ``brake_decel = inf`` the margin vanishes, and what remains departs from Table I's
     ``d_safe^acc - ||x - x_pv||`` in one point: the distance is the *signed* gap
     ``x_pv - x``, not its norm. The two agree while the predicted leader is ahead
@@ -92,6 +100,8 @@ class AdaptiveCruise(Primitive):
       d_safe_acc: minimum centre-to-centre gap [m], default 10 (a 5 m bumper gap).
       brake_decel: braking deceleration used for the closing-speed margin [m/s^2],
         default inf (no margin; the signed gap still departs from Table I, see above).
+      leader_decel: the leader's braking the margin allows for [m/s^2], default 0 (a
+        leader at constant speed).
       weights: ``Q``, default ``(0.5, 0.05, 5e-4)``.
       a_min, a_max: acceleration bounds [m/s^2], default -5 and 3.
     """
@@ -104,6 +114,7 @@ class AdaptiveCruise(Primitive):
     time_gap: Array = 0.0
     d_safe_acc: Array = 10.0
     brake_decel: Array = float("inf")
+    leader_decel: Array = 0.0
     weights: Array = LONGITUDINAL_WEIGHTS
     a_min: Array = A_MIN
     a_max: Array = A_MAX
@@ -119,6 +130,7 @@ class AdaptiveCruise(Primitive):
                 "time_gap",
                 "d_safe_acc",
                 "brake_decel",
+                "leader_decel",
                 "weights",
                 "a_min",
                 "a_max",
@@ -136,9 +148,24 @@ class AdaptiveCruise(Primitive):
         """Centre-to-centre distance to the predicted leader at this step."""
         return self.x_lead + self.v_lead * s.t - s.x["x"]
 
+    def safety_distance(self, v: Array, v_lead: Array) -> Array:
+        """``d_safe`` of an ego at speed ``v`` behind a leader at ``v_lead`` (see above)."""
+        b, b_lead = self.brake_decel, self.leader_decel
+        closing = jnp.maximum(0.0, v - v_lead)
+        rel = b - b_lead
+        # The ego reaches the leader's speed while the leader still moves: the closest
+        # approach is the relative braking distance (b_lead = 0: the constant-speed leader).
+        matched = closing**2 / (2.0 * jnp.where(rel > 0, rel, 1.0))
+        # Otherwise the leader stops first: the gap must hold both stopping distances.
+        # The wheres keep 0 / 0 out of the branch that is not taken (b_lead = 0, b = inf).
+        safe_b_lead = jnp.where(b_lead > 0, b_lead, 1.0)
+        leader_stop = jnp.where(b_lead > 0, v_lead**2 / (2.0 * safe_b_lead), 0.0)
+        stopped = jnp.maximum(0.0, v**2 / (2.0 * b) - leader_stop)
+        moving = (b_lead <= 0) | ((rel > 0) & (v_lead * rel >= closing * b_lead))
+        return self.d_safe_acc + jnp.where(moving, matched, stopped)
+
     def safe_distance(self, s: Stage) -> Array:
-        closing = jnp.maximum(0.0, s.x["v"] - self.v_lead)
-        return self.d_safe_acc + closing**2 / (2.0 * self.brake_decel)
+        return self.safety_distance(s.x["v"], self.v_lead)
 
     def cost(self, s: Stage) -> Array:
         a2, a_rate2 = _accel_terms(s)

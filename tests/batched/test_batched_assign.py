@@ -218,6 +218,39 @@ def test_literal_variants_work_unchanged(cases):
     assert min(seen["lc"], seen["cs"], seen["acc"], seen["slots"], seen["infeasible"]) > 0, seen
 
 
+def test_the_acc_reach_of_a_braking_leader_is_the_host_s(cases):
+    """``engage_at_safe_distance`` (with a leader allowed to brake at 4 m/s^2): the ACC
+    takes over farther ahead, in JAX as on the host."""
+    braking = highway_assigner(leader_decel=4.0, engage_at_safe_distance=True)
+    report = compare(cases, braking, "braking leader", costs=(1,))
+    assert report["seen"]["acc"] > 0 and report["seen"]["cs"] > 0, report["seen"]
+
+
+@pytest.mark.parametrize(
+    "gap, paper_acc, braking_acc", [(70, 1, 1), (100, 0, 1), (139, 0, 1), (141, 0, 0)]
+)
+def test_the_acc_reach_by_hand(gap, paper_acc, braking_acc):
+    """An ego at 28 m/s, a leader at 7 m/s ``gap`` m ahead (centre to centre) in its lane:
+    2 d_ref = 2 (10 + 28) = 76 m; with the leader braking at 4 m/s^2 as the ego does,
+    d_safe = 10 + (28^2 - 7^2) / 8 = 101.875 m, so the ACC reaches d_safe + d_ref =
+    139.875 m."""
+    from mpcbuilder.driving.batched.assign import longitudinal
+    from mpcbuilder.driving.batched.observe import Perceived
+    from mpcbuilder.driving.scene import Observation
+
+    ego, leader = np.array([0.0, 0.0, 0.0, 28.0]), np.array([[gap, 0.0, 7.0, 0.0]])
+    obs = Observation(0.0, ego, leader, np.array([0.0, 4.0, 8.0]))
+    p = Perceived(
+        jnp.asarray(ego), jnp.asarray(leader), jnp.array([True]), jnp.array([0.0, 4.0, 8.0])
+    )
+    paper = highway_assigner()
+    braking = highway_assigner(leader_decel=4.0, engage_at_safe_distance=True)
+    for assigner, want in ((paper, paper_acc), (braking, braking_acc)):
+        assert isinstance(assigner.longitudinal(obs), AdaptiveCruise) == bool(want)
+        t = templates(assigner, Composer())
+        assert int(longitudinal(p, t).index) == want
+
+
 def stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 

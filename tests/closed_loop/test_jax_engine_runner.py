@@ -18,8 +18,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.experiment import cli  # noqa: E402
-from benchmarks.experiment.conditions import CONDITIONS, PlannerChoice, episode_specs  # noqa: E402
+from benchmarks.experiment.conditions import CONDITIONS, episode_specs  # noqa: E402
 from benchmarks.experiment.jax_runner import check_specs, run_experiment_jax  # noqa: E402
+from benchmarks.experiment.planner_choice import PlannerChoice  # noqa: E402
 from benchmarks.experiment.runner import RunSettings  # noqa: E402
 from benchmarks.experiment.seeds import SCALE_SEED_START  # noqa: E402
 from mpcbuilder.driving.closed_loop.tasks import STAT_NAMES  # noqa: E402

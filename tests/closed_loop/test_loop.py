@@ -37,12 +37,21 @@ STEPS = 150
 TRACES = []
 
 
-def _counted(*args):
+def _counted(settings, planner, ctrl, road, scenes, seeds, noise_scale):
     TRACES.append(1)  # runs once per trace
-    return run_episodes(*args)
+    # The noise scale is a traced number, so a poisoned controller (NaN) reuses the
+    # compiled program (MPPIParams refuses a NaN noise_std given as a concrete number).
+    ctrl = jax.tree_util.tree_map_with_path(
+        lambda path, x: x * noise_scale if "noise_std" in jax.tree_util.keystr(path) else x, ctrl
+    )
+    return run_episodes(settings, planner, ctrl, road, scenes, seeds)
 
 
-RUN = jax.jit(_counted)
+_RUN = jax.jit(_counted)
+
+
+def RUN(*args, noise_scale=1.0):  # noqa: N802 (the compiled program, as the tests name it)
+    return _RUN(*args, jnp.float32(noise_scale))
 
 
 def _scenes(seeds):
@@ -109,6 +118,13 @@ def test_numbers_do_not_recompile(loop):
     out = RUN(settings, reckless, ctrl, road, scenes, jnp.asarray([7]))
     jax.block_until_ready(out[0].step)
     assert len(TRACES) == before
+    # A controller that returns NaN: the episode is no result (the host adapter raises on
+    # a non-finite action), and it is recorded as failed at the first step.
+    out = RUN(settings, reckless, ctrl, road, scenes, jnp.asarray([7]), noise_scale=float("nan"))
+    assert len(TRACES) == before
+    final, records = out[0], out[1]
+    assert bool(final.failed[0]) and int(np.asarray(records.alive[0]).sum()) <= 1
+    assert episode_logs(*out, seeds=[7], method="mpcbuilder", dt=0.05) == [None]
 
 
 def _switching_batch():

@@ -38,7 +38,8 @@ import pytest
 
 pytest.importorskip("highway_env")
 
-from benchmarks.experiment.conditions import MAIN, PlannerChoice, episode_specs  # noqa: E402
+from benchmarks.experiment.conditions import MAIN, episode_specs  # noqa: E402
+from benchmarks.experiment.planner_choice import PlannerChoice  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "data" / "smollm2"

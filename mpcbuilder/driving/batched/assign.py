@@ -14,8 +14,9 @@ by the host assigner's rules, in JAX:
 * lateral: index 1 for a lane change; ``y_ref`` the task lane's centre; the lane
   change's gap slots hold the task lane's leader and follower (``x``, ``vx``, active);
 * longitudinal: index 1 (ACC behind the ego lane's leader, ``x_lead``, ``v_lead = vx``)
-  when that leader exists and ``x_lead - x_ego <= 2 (d_acc + time_gap * v_ego)``, else 0
-  (the constant-speed template as it is);
+  when that leader exists and ``x_lead - x_ego <= 2 (d_acc + time_gap * v_ego)`` (or the
+  longer reach of ``engage_at_safe_distance``), else 0 (the constant-speed template as it
+  is);
 * safety: the ``n_slots`` nearest perceived vehicles within the assigner's
   ``perception_range`` (Euclidean, a stable sort over the observation's order), the rest
   of the slots zero and inactive.
@@ -84,7 +85,10 @@ def longitudinal(p: Perceived, t: Templates) -> OneOf:
     acc = t.adaptive_cruise
     dtype = p.ego.dtype  # the comparison in the scene's precision (the host's: float64)
     d_ref = jnp.asarray(acc.d_acc, dtype) + jnp.asarray(acc.time_gap, dtype) * p.ego[3]
-    use = found & (row[0] - p.ego[0] <= 2.0 * d_ref)
+    reach = 2.0 * d_ref
+    if t.engage_at_safe_distance:
+        reach = jnp.maximum(reach, acc.safety_distance(p.ego[3], row[2]).astype(dtype) + d_ref)
+    use = found & (row[0] - p.ego[0] <= reach)
     cruise = dataclasses.replace(acc, x_lead=_f32(row[0]), v_lead=_f32(row[2]))
     return OneOf((t.constant_speed, cruise), index=use.astype(jnp.int32), name=LONGITUDINAL)
 

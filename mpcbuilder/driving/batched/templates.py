@@ -44,6 +44,8 @@ class Templates:
       u_min, u_max: the input box the composer's OCPs get (its own, or the model's).
       dt: Δτ [s].
       horizon: N (static).
+      engage_at_safe_distance: the assigner's ACC reach rule (static; see
+        :class:`HighwayAssigner`).
     """
 
     lane_keep: LaneKeep
@@ -57,6 +59,7 @@ class Templates:
     u_max: Array
     dt: Array
     horizon: int = static(20)
+    engage_at_safe_distance: bool = static(False)
 
 
 def templates(
@@ -96,4 +99,5 @@ def templates(
         u_max=box.u_max,
         dt=box.dt,
         horizon=box.horizon,
+        engage_at_safe_distance=a.engage_at_safe_distance,
     )

@@ -116,7 +116,7 @@ def solve(
     """
     x0, prev, target = _ocps(c, p, tasks)
     if c.use_switcher:
-        pending = ~tasks.target.equals(tasks.task)
+        pending = _pending(tasks)
         out = switched_step(
             mppi_step,
             c.params,
@@ -134,6 +134,11 @@ def solve(
     else:
         out = direct_step(mppi_step, c.params, target, state, x0)
     return out.u, _outcome(c, p, tasks, state, x0, out.mode, out.feasibility), out.solver_state
+
+
+def _pending(tasks: BuilderTasks) -> Array:
+    """A switch is pending: the commanded task is not the one being executed."""
+    return ~tasks.target.equals(tasks.task)
 
 
 def _ocps(c: Controller, p: Perceived, tasks: BuilderTasks) -> tuple[dict, Any, Any]:
@@ -170,7 +175,7 @@ def solve_batch(
     def main(p, tasks, state):
         # the OCPs are built per episode (a primitive takes no batch axis)
         x0, prev, target = _ocps(c, p, tasks)
-        pending = ~tasks.target.equals(tasks.task)
+        pending = _pending(tasks)
         mode, _, feas = decide(
             prev, target, state, tasks.n_iocp, c.n_max, x0, pending, lesser_evil=c.lesser_evil
         )

@@ -66,6 +66,8 @@ def highway_assigner(
     v_ref: float = HIGHWAY_SPEED,
     d_acc: float = 10.0,
     time_gap: float = 1.0,
+    leader_decel: float = 0.0,
+    engage_at_safe_distance: bool = False,
 ) -> HighwayAssigner:
     """The Section V-A assigner with the highway loop's primitive settings.
 
@@ -75,6 +77,10 @@ def highway_assigner(
       n_slots: surrounding-vehicle slots (paper: 6).
       v_ref: constant-speed reference [m/s].
       d_acc, time_gap: ACC target gap ``d_acc + time_gap * v`` (literal: 20 m, 0 s).
+      leader_decel: the leader's braking the ACC's safety distance allows for [m/s^2]
+        (:class:`~mpcbuilder.primitives.AdaptiveCruise`; 0: a constant-speed leader).
+      engage_at_safe_distance: the ACC's reach grows with its safety distance
+        (:class:`~mpcbuilder.driving.HighwayAssigner`; False: the paper's ``2 d_ref``).
     """
     parts = literal_parts(literal)
     gap = "time_gap" in parts
@@ -84,10 +90,12 @@ def highway_assigner(
             brake_decel=float("inf") if "closing_speed" in parts else 4.0,
             d_acc=20.0 if gap else d_acc,
             time_gap=0.0 if gap else time_gap,
+            leader_decel=leader_decel,
         ),
         vehicles=SurroundingVehicles(
             n_slots=n_slots, shape="euclidean" if "euclidean" in parts else "ellipse"
         ),
+        engage_at_safe_distance=engage_at_safe_distance,
     )
 
 
@@ -105,6 +113,7 @@ def highway_builder(
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
     n_slots: int = 6,
+    min_ess: float = 0.0,
     **assigner_options: float,
 ) -> MPCBuilder:
     """An :class:`MPCBuilder` for the highway scenario.
@@ -128,6 +137,8 @@ def highway_builder(
         and the iOCP brakes behind that leader until the gap is all but closed
         (``docs/design/iocp.md``).
       n_slots: surrounding-vehicle slots.
+      min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
+        see :class:`~mpcbuilder.solvers.MPPI`).
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
     """
     parts = literal_parts(literal)
@@ -143,6 +154,7 @@ def highway_builder(
             temperature=temperature,
             noise_std=NOISE_STD,
             penalty=penalty,
+            min_ess=min_ess,
         ),
         assigner=highway_assigner(literal=literal, n_slots=n_slots, **assigner_options),
         composer=Composer(u_min=U_MIN, u_max=U_MAX),

@@ -1,0 +1,213 @@
+"""One highway-env episode of the experiment, traced step by step: what the controller's
+ACC saw of its leader, and the safety distance it held (the question behind a rear-end
+collision).
+
+    python -m benchmarks.episode_trace --seed 1085
+    python -m benchmarks.episode_trace --seed 1085 --condition braking_leader
+
+Runs the episode exactly as ``benchmarks/paper_table.py`` does (the same spec, scenario,
+builder and offline planner; ``--condition`` names one of its conditions) and writes into
+``--out``:
+
+- ``trace_<seed>_<condition>.csv``: per control step, the state *after* the step (time,
+  ego x, y, heading, speed, lane), the input applied, the switcher's status, the task,
+  the iOCP count and the violated constraint, and the ACC's leader as the assigner gave
+  it (centre-to-centre gap, speed) with the safety distance ``d_safe(v)`` for a leader at
+  constant speed and for one braking at ``--leader-decel``;
+- ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, and the
+  acceleration, with the switcher's iOCP steps shaded.
+
+The GIF of the same episode: ``python examples/highway_demo.py --seed SEED``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+COLUMNS = (
+    "step",
+    "t",
+    "x",
+    "y",
+    "theta",
+    "v",
+    "lane",
+    "a",
+    "delta",
+    "status",
+    "task",
+    "target",
+    "n_iocp",
+    "violation",
+    "lead_gap",
+    "lead_v",
+    "d_safe_constant",
+    "d_safe_braking",
+)
+
+
+class LeaderTrace:
+    """An ``on_step`` hook that records the ACC's leader and both safety distances."""
+
+    def __init__(self, builder: Any, leader_decel: float):
+        acc = builder.assigner.adaptive_cruise
+        self.assigner = builder.assigner
+        # The two ACCs differ only in the leader's braking: d_safe is the primitive's own.
+        self.constant = dataclasses.replace(acc, leader_decel=0.0)
+        self.braking = dataclasses.replace(acc, leader_decel=leader_decel)
+        self.rows: list[dict[str, Any]] = []
+
+    def __call__(self, adapter: Any, obs: Any, report: Any, log: Any) -> None:
+        k = len(log.u) - 1
+        lon = self.assigner.longitudinal(obs)
+        has_leader = hasattr(lon, "x_lead")
+        ego = obs.ego
+        row = {
+            "step": k,
+            "t": obs.time,
+            "x": ego[0],
+            "y": ego[1],
+            "theta": ego[2],
+            "v": ego[3],
+            "lane": obs.ego_lane,
+            "a": log.u[k][0],
+            "delta": log.u[k][1],
+            "status": report.status.name,
+            "task": f"{report.task.command.value}:{report.task.lane}",
+            "target": f"{report.target.command.value}:{report.target.lane}",
+            "n_iocp": report.iocp_steps,
+            "violation": "" if report.violation is None else report.violation.constraint,
+            "lead_gap": float(lon.x_lead) - ego[0] if has_leader else np.nan,
+            "lead_v": float(lon.v_lead) if has_leader else np.nan,
+            "d_safe_constant": np.nan,
+            "d_safe_braking": np.nan,
+        }
+        if has_leader:
+            for name, acc in (("constant", self.constant), ("braking", self.braking)):
+                acc = dataclasses.replace(acc, x_lead=lon.x_lead, v_lead=lon.v_lead)
+                row[f"d_safe_{name}"] = _safe_distance(acc, ego[3])
+        self.rows.append(row)
+
+
+def _safe_distance(acc: Any, v: float) -> float:
+    from mpcbuilder.stage import Stage
+
+    stage = Stage(x={"v": np.float32(v)}, u=None, u_prev=None, dx=None, t=0.0, dt=0.05)
+    return float(acc.safe_distance(stage))
+
+
+def trace_episode(
+    seed: int,
+    condition: str = "main",
+    method: str = "mpcbuilder",
+    steps: int | None = None,
+    leader_decel: float = 4.0,
+) -> tuple[list[dict[str, Any]], Any]:
+    """Run one episode of the experiment with the trace hook: ``(rows, EpisodeLog)``."""
+    from benchmarks.experiment.conditions import CONDITIONS, episode_specs
+    from benchmarks.experiment.factories import make_adapter, make_builder, make_planner
+    from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
+
+    if condition not in CONDITIONS:
+        raise ValueError(f"unknown condition {condition!r}; choose from {sorted(CONDITIONS)}")
+    if method == "pid":
+        raise ValueError("the trace reads the MPC builder's ACC: method mpcbuilder or direct")
+    (spec,) = episode_specs([CONDITIONS[condition]], [seed], methods=(method,), max_steps=steps)
+    adapter, builder = make_adapter(spec), make_builder(spec)
+    hook = LeaderTrace(builder, leader_decel)
+    log = run_episode(
+        adapter,
+        make_planner(spec),
+        builder,
+        LoopConfig(method=method, max_steps=steps),
+        seed=seed,
+        on_step=hook,
+    )
+    adapter.close()
+    return hook.rows, log
+
+
+def write_csv(rows: Sequence[dict[str, Any]], path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in r.items()})
+    return path
+
+
+def plot_trace(rows: Sequence[dict[str, Any]], path: Path, title: str, leader_decel: float) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    col = {k: np.array([r[k] for r in rows]) for k in COLUMNS}
+    t = col["t"].astype(float)
+    fig, (ax_v, ax_g, ax_a) = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    ax_v.plot(t, col["v"], color="tab:green", label="ego")
+    ax_v.plot(t, col["lead_v"], color="tab:purple", label="ACC's leader")
+    ax_v.set_ylabel("speed [m/s]")
+    ax_g.plot(t, col["lead_gap"], color="k", label="gap to the leader (centre to centre)")
+    ax_g.plot(
+        t, col["d_safe_constant"], color="tab:orange", label="d_safe, leader at constant speed"
+    )
+    ax_g.plot(
+        t,
+        col["d_safe_braking"],
+        color="tab:red",
+        ls="--",
+        label=f"d_safe, leader braking at {leader_decel:g} m/s²",
+    )
+    ax_g.set_ylabel("[m]")
+    ax_a.plot(t, col["a"], color="tab:blue")
+    ax_a.set_ylabel("acceleration [m/s²]")
+    ax_a.set_xlabel("time [s]   (shaded: iOCP steps)")
+    iocp = col["status"] == "ASSISTED"
+    for ax in (ax_v, ax_g, ax_a):
+        band = ax.get_xaxis_transform()
+        ax.fill_between(t, 0, 1, where=iocp, color="orange", alpha=0.15, transform=band)
+    for ax in (ax_v, ax_g):
+        ax.legend(loc="upper right", fontsize=7)
+    ax_v.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--condition", default="main", help="an experiment condition (default main)")
+    p.add_argument("--method", default="mpcbuilder", choices=("mpcbuilder", "direct"))
+    p.add_argument("--steps", type=int, default=None, help="control steps (default: 1000)")
+    p.add_argument(
+        "--leader-decel",
+        type=float,
+        default=4.0,
+        help="the leader braking of the second safety distance shown [m/s^2] (default 4)",
+    )
+    p.add_argument("--out", type=Path, default=Path("runs/trace"))
+    args = p.parse_args(argv)
+    if args.leader_decel < 0:
+        p.error("--leader-decel must be >= 0")
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows, log = trace_episode(args.seed, args.condition, args.method, args.steps, args.leader_decel)
+    end = "collision" if log.crashed else "off-road" if log.offroad else "no collision"
+    stem = f"trace_{args.seed}_{args.condition}"
+    title = f"seed {args.seed}, {args.condition}, {args.method}: {end} after {len(rows)} steps"
+    print(title)
+    print(f"  {write_csv(rows, args.out / f'{stem}.csv')}")
+    print(f"  {plot_trace(rows, args.out / f'{stem}.png', title, args.leader_decel)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,39 @@
+"""benchmarks/episode_trace.py on a short real highway-env episode."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+pytest.importorskip("highway_env")
+
+from benchmarks import episode_trace  # noqa: E402
+
+
+def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
+    episode_trace.main(["--seed", "1085", "--steps", "60", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "trace_1085_main.csv")))
+    assert (tmp_path / "trace_1085_main.png").stat().st_size > 10_000
+    assert len(rows) == 60 and list(rows[0]) == list(episode_trace.COLUMNS)
+    assert [int(r["step"]) for r in rows] == list(range(60))
+    led = [r for r in rows if r["lead_gap"] != "nan"]
+    assert led  # seed 1085's ego closes on a slower leader within 3 s
+    for r in led:
+        v, v_lead = float(r["v"]), float(r["lead_v"])
+        closing = max(0.0, v - v_lead)
+        # 10 m plus the braking distances at 4 m/s^2, worked out from the speeds recorded
+        assert float(r["d_safe_constant"]) == pytest.approx(10 + closing**2 / 8, abs=2e-3)
+        stopped = max(0.0, (v**2 - v_lead**2) / 8)
+        assert float(r["d_safe_braking"]) == pytest.approx(10 + stopped, abs=2e-3)
+    assert np.all(np.diff([float(r["t"]) for r in rows]) > 0)
+
+
+def test_trace_refuses_what_it_cannot_trace():
+    with pytest.raises(ValueError, match="unknown condition"):
+        episode_trace.trace_episode(1, condition="mian")
+    with pytest.raises(ValueError, match="mpcbuilder or direct"):
+        episode_trace.trace_episode(1, method="pid")
+    with pytest.raises(SystemExit):
+        episode_trace.main(["--seed", "1", "--leader-decel", "-1"])
