@@ -153,15 +153,16 @@ class AdaptiveCruise(Primitive):
         b, b_lead = self.brake_decel, self.leader_decel
         closing = jnp.maximum(0.0, v - v_lead)
         rel = b - b_lead
+        # The wheres keep 0 / 0 and inf * 0 out of the branch not taken (b_lead = 0, b = inf).
+        safe_rel = jnp.where(rel > 0, rel, 1.0)
+        safe_b_lead = jnp.where(b_lead > 0, b_lead, 1.0)
         # The ego reaches the leader's speed while the leader still moves: the closest
         # approach is the relative braking distance (b_lead = 0: the constant-speed leader).
-        matched = closing**2 / (2.0 * jnp.where(rel > 0, rel, 1.0))
+        matched = closing**2 / (2.0 * safe_rel)
+        moving = (b_lead <= 0) | ((rel > 0) & (closing / safe_rel <= v_lead / safe_b_lead))
         # Otherwise the leader stops first: the gap must hold both stopping distances.
-        # The wheres keep 0 / 0 out of the branch that is not taken (b_lead = 0, b = inf).
-        safe_b_lead = jnp.where(b_lead > 0, b_lead, 1.0)
         leader_stop = jnp.where(b_lead > 0, v_lead**2 / (2.0 * safe_b_lead), 0.0)
         stopped = jnp.maximum(0.0, v**2 / (2.0 * b) - leader_stop)
-        moving = (b_lead <= 0) | ((rel > 0) & (v_lead * rel >= closing * b_lead))
         return self.d_safe_acc + jnp.where(moving, matched, stopped)
 
     def safe_distance(self, s: Stage) -> Array:
