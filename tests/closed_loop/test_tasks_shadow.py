@@ -128,16 +128,18 @@ def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = Tru
 def test_rules_follow_the_host_builder_step_by_step():
     totals: dict = {}
     modes: set = set()
-    # seed 105 at recklessness 1: a direct acceptance, an assisted and a rejected lane
-    # change, the lesser-evil rule, declined aborts, an IDLE mid-manoeuvre, a completion
+    # seed 105 at recklessness 1, first steps of each: the lesser-evil rule (110), a
+    # declined abort (111), a completion (126), a rejected (433) and an assisted (511) lane
+    # change, an IDLE mid-manoeuvre (541)
     for seed, recklessness in ((105, 1.0),):
-        out = _shadow(seed, recklessness, 700)
+        out = _shadow(seed, recklessness, 560)
         for name, value in out["stats"].items():
             totals[name] = totals.get(name, 0) + value
         modes |= out["modes"]
     # the shadowed episodes went through the paths the rules have (not vacuous)
     assert {"TARGET", "IOCP"} <= modes, modes
-    for name in ("completed", "assisted", "rejected", "lesser_evil", "abort_declined"):
+    names = ("completed", "assisted", "rejected", "lesser_evil", "abort_declined")
+    for name in (*names, "idle_in_lane_change"):
         assert totals[name] > 0, totals
 
 
