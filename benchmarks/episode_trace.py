@@ -91,16 +91,8 @@ class LeaderTrace:
         }
         if has_leader:
             for name, acc in (("constant", self.constant), ("braking", self.braking)):
-                acc = dataclasses.replace(acc, x_lead=lon.x_lead, v_lead=lon.v_lead)
-                row[f"d_safe_{name}"] = _safe_distance(acc, ego[3])
+                row[f"d_safe_{name}"] = float(acc.safety_distance(ego[3], lon.v_lead))
         self.rows.append(row)
-
-
-def _safe_distance(acc: Any, v: float) -> float:
-    from mpcbuilder.stage import Stage
-
-    stage = Stage(x={"v": np.float32(v)}, u=None, u_prev=None, dx=None, t=0.0, dt=0.05)
-    return float(acc.safe_distance(stage))
 
 
 def trace_episode(
