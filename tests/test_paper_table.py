@@ -485,7 +485,12 @@ def test_controller_options_reach_the_builder_only_where_set():
             assert field not in main[s.method].builder  # earlier rows keep their keys
     b = make_builder(episode_specs([CONDITIONS["braking_leader"]], [100])[1])
     assert float(b.assigner.adaptive_cruise.leader_decel) == 4.0
-    assert float(make_builder(main["direct"]).assigner.adaptive_cruise.leader_decel) == 0.0
+    assert (
+        b.assigner.engage_at_safe_distance
+        and "engage_at_safe_distance" not in main["direct"].builder
+    )
+    paper = make_builder(main["direct"]).assigner
+    assert float(paper.adaptive_cruise.leader_decel) == 0.0 and not paper.engage_at_safe_distance
     b = make_builder(episode_specs([CONDITIONS["ess_floor"]], [100])[0])
     assert float(b.solver.params.min_ess) == pytest.approx(0.01) and b.solver.params.ess_floor
     args = paper_table.parse_args(["--braking-leader", "--ess-floor"])

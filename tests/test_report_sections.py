@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from benchmarks.experiment.aggregate import optional_total, worst
 from benchmarks.experiment.conditions import CONDITIONS
 from benchmarks.experiment.sections import metric_choices, near_misses
@@ -70,6 +72,8 @@ def test_options_are_compared_with_main_seed_by_seed():
     }
     conditions = [CONDITIONS[c] for c in ("main", "no_iocp", "braking_leader", "ess_floor")]
     assert [c.name for c in option_conditions(conditions)] == ["braking_leader", "ess_floor"]
+    reach_only = dataclasses.replace(CONDITIONS["main"], name="reach", engage_at_safe_distance=True)
+    assert option_conditions([reach_only]) == [reach_only]
     lines = options_section(groups, conditions)
     # seeds 1..3 only (seed 4 has no main episode); seed 1's collision gone, seed 3's new;
     # 1 unsafe of 6 executed: Wilson's upper bound (1/6 + z^2/12 + z sqrt(5/216 + z^2/144))

@@ -107,7 +107,8 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "--braking-leader",
         action="store_true",
         help="add both MPC methods with an ACC safety distance that allows for the leader "
-        "braking at 4 m/s^2 (beyond the paper)",
+        "braking at 4 m/s^2, the ACC engaging once that distance reaches the leader "
+        "(beyond the paper)",
     )
     what.add_argument(
         "--ess-floor",

@@ -21,9 +21,8 @@ __all__ = ["option_conditions", "options_section"]
 
 def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
     """The conditions that change a controller option and nothing else of ``main``."""
-    return [
-        c for c in conditions if c.leader_decel != MAIN.leader_decel or c.min_ess != MAIN.min_ess
-    ]
+    fields = ("leader_decel", "engage_at_safe_distance", "min_ess")
+    return [c for c in conditions if any(getattr(c, f) != getattr(MAIN, f) for f in fields)]
 
 
 def _by_seed(group: dict[str, Any] | None) -> dict[int, dict[str, Any]]:

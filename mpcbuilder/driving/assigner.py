@@ -105,11 +105,11 @@ class HighwayAssigner:
         d_ref = float(acc.d_acc) + float(acc.time_gap) * float(obs.ego[3])
         if leader is None:
             return self.constant_speed
-        reach = 2.0 * d_ref
-        if self.engage_at_safe_distance:
+        gap, reach = leader[0] - obs.ego[0], 2.0 * d_ref
+        if self.engage_at_safe_distance and gap > reach:  # only then can it matter
             safe = float(acc.safety_distance(np.float64(obs.ego[3]), np.float64(leader[2])))
             reach = max(reach, safe + d_ref)
-        if leader[0] - obs.ego[0] <= reach:
+        if gap <= reach:
             return dataclasses.replace(acc, x_lead=float(leader[0]), v_lead=float(leader[2]))
         return self.constant_speed
 
