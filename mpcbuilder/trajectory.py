@@ -1,7 +1,8 @@
 """What a rollout gives back, and the warm start of the next plan from the last one.
 
 :class:`Trajectory` holds a rollout's states and per-stage ``J_k``, ``g_k``, ``h_k``;
-:func:`shift` turns a plan into the next control step's initial guess.
+:func:`shift` turns a plan into the next control step's initial guess, and
+:func:`as_previous_inputs` a plan solved now into what the feasibility check takes.
 """
 
 from __future__ import annotations
@@ -30,3 +31,14 @@ class Trajectory(NamedTuple):
 def shift(us: Array) -> Array:
     """Warm start: drop the first input and repeat the last, ``û(k+1 | t-1)``."""
     return jnp.concatenate([us[1:], us[-1:]], axis=0)
+
+
+def as_previous_inputs(us: Array) -> Array:
+    """A plan ``û(· | t)`` solved at this step, in the form of ``û(· | t-1)``.
+
+    :func:`~mpcbuilder.feasibility.check_feasibility` shifts the inputs it is given (they
+    are the previous step's plan); to check a plan solved from the current state, its
+    first input is put in front: ``shift(as_previous_inputs(us))`` is ``us`` with its last
+    input replaced by the one before, and the check counts no step that input reaches.
+    """
+    return jnp.concatenate([us[:1], us[:-1]], axis=0)

@@ -498,6 +498,26 @@ def test_controller_options_reach_the_builder_only_where_set():
     assert names == ["main", "braking_leader", "ess_floor"]
 
 
+def test_the_abort_option_reaches_lvlm_mpcbuilder_only():
+    from benchmarks.experiment.factories import make_builder
+    from benchmarks.experiment.options_report import option_conditions
+
+    main = episode_specs([CONDITIONS["main"]], [100])[0]
+    assert "abort_solves_keep" not in main.builder and not make_builder(main).abort_solves_keep
+    (solved,) = episode_specs([CONDITIONS["abort_solved"]], [100])  # no direct method
+    assert solved.method == "mpcbuilder" and solved.builder["abort_solves_keep"] is True
+    assert solved.key != main.key and make_builder(solved).abort_solves_keep
+    (both,) = episode_specs([CONDITIONS["braking_abort"]], [100])
+    b = make_builder(both)
+    assert b.abort_solves_keep and b.assigner.engage_at_safe_distance
+    assert float(b.assigner.adaptive_cruise.leader_decel) == 4.0
+    conditions = [CONDITIONS[c] for c in ("main", "no_iocp", "abort_solved", "braking_abort")]
+    assert [c.name for c in option_conditions(conditions)] == ["abort_solved", "braking_abort"]
+    args = paper_table.parse_args(["--abort-solved", "--braking-abort"])
+    names = [c.name for c in paper_table.conditions_for(args)]
+    assert names == ["main", "abort_solved", "braking_abort"]
+
+
 def test_the_experiment_s_n_max_is_the_highway_builder_s():
     from mpcbuilder.driving.envs.highway_setup import HIGHWAY_N_MAX, highway_builder
 

@@ -456,3 +456,18 @@ def test_lesser_evil_takes_a_less_infeasible_target_when_prev_is_infeasible():
     direct = cart_switcher(direct=True, lesser_evil=True)
     res, _ = direct.step(worse_prev, better, direct.init(cart()), X0)
     assert res.mode is Mode.TARGET and not res.lesser_evil
+
+
+def test_a_plan_solved_now_is_checked_from_its_first_input():
+    # v(k+1) = v(k) + dt u(k), dt = 0.1, from v = 2 with |v| <= 2.1: the plan pushes at
+    # k = 3 only, so v(4) = 2.2 is its first violation (by 0.1). The same array given as
+    # the previous step's plan is shifted by one: there the push is at k = 2, v(3) = 2.2.
+    from mpcbuilder.trajectory import as_previous_inputs
+
+    plan = np.zeros((H, 1), np.float32)
+    plan[3] = 2.0
+    ocp = cart(v_max=2.1)
+    now = check_feasibility(ocp, X0, as_previous_inputs(plan))
+    assert int(now.step) == 4 and float(now.amount) == pytest.approx(0.1, abs=1e-5)
+    before = check_feasibility(ocp, X0, plan)
+    assert int(before.step) == 3

@@ -117,6 +117,17 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "(beyond the paper)",
     )
     what.add_argument(
+        "--abort-solved",
+        action="store_true",
+        help="add LVLM-MPCBuilder with an abort test that solves for keeping the origin "
+        "lane instead of checking it with the lane change's inputs (beyond the paper)",
+    )
+    what.add_argument(
+        "--braking-abort",
+        action="store_true",
+        help="add LVLM-MPCBuilder with --braking-leader and --abort-solved together",
+    )
+    what.add_argument(
         "--feasibility-menu",
         action="store_true",
         help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
@@ -310,6 +321,10 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["braking_leader"])
     if args.ess_floor:
         out.append(CONDITIONS["ess_floor"])
+    if args.abort_solved:
+        out.append(CONDITIONS["abort_solved"])
+    if args.braking_abort:
+        out.append(CONDITIONS["braking_abort"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

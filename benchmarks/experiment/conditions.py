@@ -91,6 +91,9 @@ class Condition:
       engage_at_safe_distance: the ACC takes over once its safety distance reaches the
         leader (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at ``2 d_ref``).
       min_ess: MPPI's effective-sample-size floor, a fraction of K (0: none).
+      abort_solves_keep: LVLM-MPCBuilder's abort test checks keeping the origin lane with
+        a plan of its own (:class:`~mpcbuilder.driving.MPCBuilder`; False: with the lane
+        change's inputs).
     """
 
     name: str
@@ -106,6 +109,7 @@ class Condition:
     leader_decel: float = 0.0
     engage_at_safe_distance: bool = False
     min_ess: float = 0.0
+    abort_solves_keep: bool = False
 
 
 #: The paper's main setting (Table II).
@@ -173,6 +177,25 @@ ESS_FLOOR = Condition(
     min_ess=0.01,
 )
 
+#: Beyond the paper: the abort test of a lane change that turned infeasible checks keeping
+#: the origin lane with a plan solved for it, not with the lane change's own inputs (which
+#: fail it as much: the declined aborts found at scale, docs/design/closed_loop.md).
+ABORT_SOLVED = Condition(
+    "abort_solved",
+    "LVLM-MPCBuilder's abort test solves for keeping the origin lane (beyond the paper)",
+    methods=("mpcbuilder",),
+    abort_solves_keep=True,
+)
+#: Both fixes of the collisions found at scale together.
+BRAKING_ABORT = Condition(
+    "braking_abort",
+    "braking_leader and abort_solved together (beyond the paper)",
+    methods=("mpcbuilder",),
+    leader_decel=4.0,
+    engage_at_safe_distance=True,
+    abort_solves_keep=True,
+)
+
 CONDITIONS: dict[str, Condition] = {
     c.name: c
     for c in (
@@ -185,6 +208,8 @@ CONDITIONS: dict[str, Condition] = {
         ALGORITHM2,
         BRAKING_LEADER,
         ESS_FLOOR,
+        ABORT_SOLVED,
+        BRAKING_ABORT,
     )
 }
 
@@ -351,6 +376,8 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         if condition.feasibility_menu:  # only when on: the paper's keys stay as they were
             out["menu"] = True
         out["lesser_evil"] = bool(condition.lesser_evil)
+        if condition.abort_solves_keep:  # only when on, like the options below
+            out["abort_solves_keep"] = True
     # Only when set: the keys of the rows run before these options stay as they were.
     if condition.leader_decel:
         out["leader_decel"] = float(condition.leader_decel)

@@ -61,6 +61,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         leader_decel=b.get("leader_decel", 0.0),
         engage_at_safe_distance=b.get("engage_at_safe_distance", False),
         min_ess=b.get("min_ess", 0.0),
+        abort_solves_keep=b.get("abort_solves_keep", False),
     )
 
 

@@ -29,6 +29,7 @@ from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
 from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
+from mpcbuilder.trajectory import as_previous_inputs
 
 
 def _ego_xy(states: dict[str, Any]) -> Any:
@@ -68,6 +69,12 @@ class MPCBuilder:
         too and no less so (:class:`~mpcbuilder.switcher.Switcher`), and, consistently, a
         lane change that turns infeasible is aborted only when keeping the origin lane is
         feasible or less infeasible than going on.
+      abort_solves_keep: with ``lesser_evil``, that abort test checks "keep the origin
+        lane" with a plan of its own: one solve of that OCP from the same solver state
+        (the same noise as the step's own solve; its state is then discarded), instead of
+        the lane change's inputs, which steer into the other lane and so fail "keep" by
+        as much as they fail the lane change (``docs/design/closed_loop.md``). It costs
+        one more solve on the steps where a lane change being executed is infeasible.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -93,7 +100,14 @@ class MPCBuilder:
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
         lesser_evil: bool = False,
+        abort_solves_keep: bool = False,
     ):
+        if abort_solves_keep and not (lesser_evil and use_switcher):
+            raise ValueError(
+                "abort_solves_keep changes the lesser-evil abort test: it needs "
+                "lesser_evil=True and use_switcher=True"
+            )
+        self.abort_solves_keep = bool(abort_solves_keep)
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
             raise ValueError(
@@ -380,15 +394,20 @@ class MPCBuilder:
     def _going_back_is_worse(
         self, res: SwitchResult, obs: Observation, x0: dict, before: SwitcherState
     ) -> bool:
-        """With ``lesser_evil``: keeping the origin lane fails the same check (the inputs
-        the lane change was checked with) by no less than the lane change does. (The
-        switch into a lane change is taken when it is no worse than keeping the lane, and
-        the abort only when going back is strictly better, so the two never alternate.)"""
+        """With ``lesser_evil``: keeping the origin lane fails the check by no less than
+        the lane change does, checked with the lane change's inputs or, with
+        ``abort_solves_keep``, with a plan solved for keeping the lane. (The switch into a
+        lane change is taken when it is no worse than keeping the lane, and the abort only
+        when going back is strictly better, so the two never alternate.)"""
         if not self.switcher.lesser_evil:
             return False
         keep = self.composer(self.assigner.assign(Task.keep(self._task.origin), obs))
         solver = before.solver
-        back = check_feasibility(keep, x0, solver.nominal, solver.u_prev)
+        inputs = solver.nominal
+        if self.abort_solves_keep:
+            result, _ = self.solver.step(keep, solver, x0)
+            inputs = as_previous_inputs(result.nominal)
+        back = check_feasibility(keep, x0, inputs, solver.u_prev)
         return not bool(back.feasible) and float(back.excess) >= float(res.feasibility.excess)
 
     def _abort(self, violation: Violation | None) -> None:

@@ -16,8 +16,11 @@ superset structure instead: the target and the previous OCP have one structure, 
 episodes that solve either are one vmapped solve of the OCP each picked; only the
 episodes whose decision is the iOCP solve it, gathered in chunks of ``chunk`` episodes
 (a ``while_loop`` over as many chunks as there are such episodes; none, most steps).
-Both give each episode what :func:`switched_step` gives it: the same decision, the same
-OCP, the same solver state and key.
+With ``abort_solves_keep``, the abort test's plan for keeping the origin lane is one more
+solve, scheduled alike: under :func:`solve` in every episode, under :func:`solve_batch`
+only in those whose lane change in progress failed its check. Both give each episode
+what :func:`switched_step` gives it: the same decision, the same OCP, the same solver
+state and key.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from mpcbuilder.switch_step import (
     iocp_weights,
     switched_step,
 )
+from mpcbuilder.trajectory import as_previous_inputs
 
 __all__ = ["Controller", "controller", "initial_solver_state", "solve", "solve_batch"]
 
@@ -57,7 +61,8 @@ class Controller:
       rho: the switcher's iOCP weights as its compiled step takes them (the pair, or a
         mapping with the options).
       n_max: the iOCP step limit.
-      use_switcher, lesser_evil, include_target_cost: the builder's settings (static).
+      use_switcher, lesser_evil, include_target_cost, abort_solves_keep: the builder's
+        settings (static).
     """
 
     templates: Templates
@@ -67,6 +72,7 @@ class Controller:
     use_switcher: bool = static(True)
     lesser_evil: bool = static(False)
     include_target_cost: bool = static(False)
+    abort_solves_keep: bool = static(False)
 
 
 def controller(builder: Any) -> Controller:
@@ -91,6 +97,7 @@ def controller(builder: Any) -> Controller:
         use_switcher=builder.use_switcher,
         lesser_evil=switcher.lesser_evil,
         include_target_cost=switcher.include_target_cost,
+        abort_solves_keep=builder.abort_solves_keep,
     )
 
 
@@ -133,7 +140,15 @@ def solve(
         )
     else:
         out = direct_step(mppi_step, c.params, target, state, x0)
-    return out.u, _outcome(c, p, tasks, state, x0, out.mode, out.feasibility), out.solver_state
+    outcome = _outcome(c, p, tasks, state, x0, out.mode, out.feasibility)
+    if c.abort_solves_keep:  # one episode: solved only when read (under vmap: always)
+        back = jax.lax.cond(
+            _may_abort(tasks, out.feasibility),
+            lambda: _keep_solved(c, p, tasks, state),
+            lambda: (outcome.back_feasible, outcome.back_excess),
+        )
+        outcome = outcome._replace(back_feasible=back[0], back_excess=back[1])
+    return out.u, outcome, out.solver_state
 
 
 def _pending(tasks: BuilderTasks) -> Array:
@@ -141,22 +156,47 @@ def _pending(tasks: BuilderTasks) -> Array:
     return ~tasks.target.equals(tasks.task)
 
 
+def _x0(p: Perceived) -> dict:
+    return dict(zip(("x", "y", "theta", "v"), p.ego.astype(jnp.float32), strict=True))
+
+
 def _ocps(c: Controller, p: Perceived, tasks: BuilderTasks) -> tuple[dict, Any, Any]:
-    x0 = dict(zip(("x", "y", "theta", "v"), p.ego.astype(jnp.float32), strict=True))
     return (
-        x0,
+        _x0(p),
         assign(p, _task(tasks.task), c.templates),
         assign(p, _task(tasks.target), c.templates),
     )
 
 
 def _outcome(c, p, tasks, state, x0, mode, feas) -> Outcome:
+    """The switcher's outcome; with ``lesser_evil`` (and not ``abort_solves_keep``, whose
+    plan :func:`_keep_solved` checks), the abort test's "keep the origin lane" checked with
+    the lane change's inputs."""
     back_ok, back_excess = jnp.ones((), bool), jnp.zeros((), jnp.float32)
-    if c.use_switcher and c.lesser_evil:  # the abort test's "keep the origin lane"
-        keep = assign(p, TaskArrays(tasks.task.origin, jnp.zeros((), bool)), c.templates)
-        back = check_feasibility(keep, x0, state.nominal, state.u_prev)
+    if c.use_switcher and c.lesser_evil and not c.abort_solves_keep:
+        back = check_feasibility(_keep_origin(c, p, tasks), x0, state.nominal, state.u_prev)
         back_ok, back_excess = back.feasible, back.excess
     return Outcome(mode, feas.feasible, feas.excess, back_ok, back_excess)
+
+
+def _keep_origin(c: Controller, p: Perceived, tasks: BuilderTasks) -> Any:
+    return assign(p, TaskArrays(tasks.task.origin, jnp.zeros((), bool)), c.templates)
+
+
+def _keep_solved(c: Controller, p: Perceived, tasks: BuilderTasks, state: MPPIState):
+    """``abort_solves_keep``'s test: keeping the origin lane, solved once from ``state``
+    (the step's own noise) and checked with that plan (the host's ``_going_back_is_worse``)."""
+    x0, keep = _x0(p), _keep_origin(c, p, tasks)
+    result, _ = mppi_step(c.params, keep, state, x0)
+    back = check_feasibility(keep, x0, as_previous_inputs(result.nominal), state.u_prev)
+    return back.feasible, back.excess
+
+
+def _may_abort(tasks: BuilderTasks, feas: Any) -> Array:
+    """The steps on which :func:`~.tasks.advance` may read the abort test: a lane change
+    being executed failed its check (whether the ego is still in its origin lane is
+    decided there; a superset costs a few solves, never a different decision)."""
+    return ~_pending(tasks) & tasks.task.is_lane_change & ~feas.feasible
 
 
 def solve_batch(
@@ -182,9 +222,9 @@ def solve_batch(
         # the target and the previous OCP share the superset structure: solve the one picked
         picked = jax.tree.map(lambda a, b: jnp.where(mode == Mode.PREV, a, b), prev, target)
         result, new = mppi_step(c.params, picked, state, x0)
-        return result.u, new, _outcome(c, p, tasks, state, x0, mode, feas)
+        return result.u, new, _outcome(c, p, tasks, state, x0, mode, feas), _may_abort(tasks, feas)
 
-    u, new, outcome = jax.vmap(main)(p, tasks, state)
+    u, new, outcome, may_abort = jax.vmap(main)(p, tasks, state)
 
     def assisted(p, tasks, state):
         x0, prev, target = _ocps(c, p, tasks)
@@ -194,26 +234,32 @@ def solve_batch(
         )
         return result.u, s
 
-    wanted = outcome.mode == Mode.IOCP
+    args = (p, tasks, state)
+    u, new = _gather(outcome.mode == Mode.IOCP, assisted, args, (u, new), chunk)
+    if c.abort_solves_keep:
+        back = (outcome.back_feasible, outcome.back_excess)
+        back = _gather(may_abort, lambda *a: _keep_solved(c, *a), args, back, chunk)
+        outcome = outcome._replace(back_feasible=back[0], back_excess=back[1])
+    return u, outcome, new
+
+
+def _gather(wanted: Array, fn: Any, args: tuple, out: Any, chunk: int) -> Any:
+    """``out`` with ``fn(*args)[i]`` written at every ``i`` where ``wanted[i]``: ``fn``
+    vmapped over chunks of ``chunk`` such episodes (a ``while_loop`` over as many chunks as
+    there are; none when no episode wants it)."""
     size = wanted.shape[0]
     chunk = max(1, min(chunk, size))
     count = jnp.sum(wanted)
-    # the iOCP episodes first, padded so that the last chunk's slice stays in bounds
+    # the wanted episodes first, padded so that the last chunk's slice stays in bounds
     order = jnp.argsort(~wanted, stable=True)
     order = jnp.concatenate([order, jnp.zeros((chunk,), order.dtype)])
 
     def body(carry):
-        i, u, new = carry
+        i, out = carry
         idx = jax.lax.dynamic_slice(order, (i * chunk,), (chunk,))
-
-        def take(tree):
-            return jax.tree.map(lambda x: x[idx], tree)
-
-        u_i, s_i = jax.vmap(assisted)(take(p), take(tasks), take(state))
+        got = jax.vmap(fn)(*jax.tree.map(lambda x: x[idx], args))
         dest = jnp.where(jnp.arange(chunk) + i * chunk < count, idx, size)  # padding: dropped
-        u = u.at[dest].set(u_i, mode="drop")
-        new = jax.tree.map(lambda a, b: a.at[dest].set(b, mode="drop"), new, s_i)
-        return i + 1, u, new
+        out = jax.tree.map(lambda a, b: a.at[dest].set(b, mode="drop"), out, got)
+        return i + 1, out
 
-    _, u, new = jax.lax.while_loop(lambda k: k[0] * chunk < count, body, (0, u, new))
-    return u, outcome, new
+    return jax.lax.while_loop(lambda k: k[0] * chunk < count, body, (0, out))[1]

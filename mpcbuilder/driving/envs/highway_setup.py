@@ -112,6 +112,7 @@ def highway_builder(
     iocp_margin: float | None = None,
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
+    abort_solves_keep: bool = False,
     n_slots: int = 6,
     min_ess: float = 0.0,
     **assigner_options: float,
@@ -136,6 +137,8 @@ def highway_builder(
         whose leader is too close is refused for the very constraint it would escape,
         and the iOCP brakes behind that leader until the gap is all but closed
         (``docs/design/iocp.md``).
+      abort_solves_keep: the abort test checks keeping the origin lane with a plan of its
+        own (see :class:`MPCBuilder`); False checks it with the lane change's inputs.
       n_slots: surrounding-vehicle slots.
       min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
         see :class:`~mpcbuilder.solvers.MPPI`).
@@ -165,5 +168,6 @@ def highway_builder(
         iocp_margin=iocp_margin,
         iocp_guard=iocp_guard,
         lesser_evil=lesser_evil,
+        abort_solves_keep=abort_solves_keep,
         use_switcher=use_switcher,
     )
