@@ -1,0 +1,118 @@
+"""What enters an episode's key besides its seed: the planner's, the builder's and the
+scenario's settings, resolved from a condition and a method
+(:func:`~benchmarks.experiment.conditions.episode_specs` puts them in the spec).
+
+An option enters a key only when it is set, so that the rows run before it existed keep
+their keys and are still found by a resumed run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from benchmarks.experiment.planner_choice import PlannerChoice
+
+# The functions take a benchmarks.experiment.conditions.Condition; that module imports this
+# one, so the type is not imported here.
+Condition = Any
+
+__all__ = [
+    "builder_identity",
+    "local_settings",
+    "planner_identity",
+    "resolve_recklessness",
+    "scenario_identity",
+]
+
+
+def resolve_recklessness(condition: Condition) -> float:
+    """The offline planner's recklessness under ``condition``."""
+    if condition.recklessness is not None:
+        return float(condition.recklessness)
+    from planner.hurried import DEFAULT_RECKLESSNESS
+
+    return float(DEFAULT_RECKLESSNESS[condition.safety_instruction])
+
+
+def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -> dict[str, Any]:
+    """The planner's settings that decide what it answers (the key's planner part)."""
+    pid = method == "pid"
+    if choice.kind == "offline":
+        # The emulation's only prompt-dependent setting is its recklessness; the safety
+        # instruction is resolved into it, so equal behaviour gives equal keys.
+        return {
+            "kind": "offline",
+            "recklessness": resolve_recklessness(condition),
+            "speed_commands": pid,
+        }
+    if condition.recklessness is not None:
+        raise ValueError(
+            f"condition {condition.name!r} sets the offline planner's recklessness; "
+            f"it cannot be run with the {choice.kind!r} planner"
+        )
+    out = {
+        "kind": choice.kind,
+        "model": choice.model,
+        "safety_instruction": condition.safety_instruction,
+        "vision": choice.vision,
+        "commands": "pid" if pid else "mpc",
+    }
+    if choice.kind == "openai":
+        out["base_url"] = choice.base_url
+    elif choice.kind == "local":
+        from planner.local import LOCAL_SAMPLING
+
+        out["vision"] = False  # no packaged model sees images
+        out["gguf"] = Path(choice.gguf).name if choice.gguf else None
+        out["sampling"] = dict(LOCAL_SAMPLING)
+    else:
+        out["recording_dir"] = str(choice.recording_dir)
+    return out
+
+
+def builder_identity(condition: Condition, method: str, num_samples: int) -> dict[str, Any] | None:
+    """The MPC builder's settings (None for the PID baseline)."""
+    if method == "pid":
+        return None
+    literal = condition.literal
+    out: dict[str, Any] = {
+        "use_switcher": method == "mpcbuilder",
+        "num_samples": int(num_samples),
+        "literal": literal if isinstance(literal, bool) else sorted(literal),
+    }
+    if method == "mpcbuilder":
+        # Without the switcher the iOCP limit is never read: leaving it out lets a
+        # direct-solve episode be shared by conditions that differ only in n_max.
+        out["n_max"] = int(condition.n_max)
+        if condition.feasibility_menu:  # only when on: the paper's keys stay as they were
+            out["menu"] = True
+        out["lesser_evil"] = bool(condition.lesser_evil)
+        if condition.abort_solves_keep:  # only when on, like the options below
+            out["abort_solves_keep"] = True
+    # Only when set: the keys of the rows run before these options stay as they were.
+    if condition.leader_decel:
+        out["leader_decel"] = float(condition.leader_decel)
+    if condition.engage_at_safe_distance:
+        out["engage_at_safe_distance"] = True
+    if condition.min_ess:
+        out["min_ess"] = float(condition.min_ess)
+    return out
+
+
+def scenario_identity(condition: Condition, method: str) -> dict[str, Any] | None:
+    """The scenario's departures from the paper's (None: the paper's scenario).
+
+    LVLM2PID's ego (an ``MDPVehicle``) has its own target speed, which the NPCs already
+    see: ``ego_target_speed`` changes nothing there, so its episodes are the paper's.
+    """
+    if condition.ego_target_speed is None or method == "pid":
+        return None
+    return {"ego_target_speed": float(condition.ego_target_speed)}
+
+
+def local_settings(choice: PlannerChoice) -> dict[str, Any] | None:
+    """The local model's server settings (None for another planner)."""
+    if choice.kind != "local":
+        return None
+    return {"gguf": choice.gguf, "threads": choice.llm_threads, "n_ctx": choice.llm_ctx}
