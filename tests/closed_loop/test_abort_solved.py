@@ -35,11 +35,12 @@ def _lane_change(lane: int) -> TaskCode:
 
 
 def _executing_batch():
-    """Four episodes in lane 1 with a car alongside in lane 0: executing a lane change to
-    lane 0 (it fails its check: the abort test is read), executing one to the clear lane 2,
-    keeping lane 1, and a pending switch to lane 0 (the switcher's, not the abort's)."""
+    """Four episodes in lane 1, a car alongside in lane 0 and a slow leader too close in
+    lane 1 (so that keeping lane 1 is infeasible too): executing a lane change to lane 0
+    and one to lane 2 (both fail their check: the abort test is read), keeping lane 1,
+    and a pending switch to lane 0 (the switcher's decision, not the abort's)."""
     ctrl = controller(highway_builder(num_samples=K, abort_solves_keep=True))
-    vehicles = jnp.array([ALONGSIDE, [60.0, 4.0, 25.0, 0.0]])
+    vehicles = jnp.array([ALONGSIDE, [9.0, 4.0, 20.0, 0.0]])
     p = Perceived(jnp.array(EGO), vehicles, jnp.array([True, True]), jnp.asarray(LANES))
     keep = initial_tasks(jnp.int32(1))
     batch = [
@@ -56,17 +57,18 @@ def _executing_batch():
 def test_the_keep_plan_is_solved_where_the_abort_is_read_in_both_schedules():
     ctrl, p, tasks, states = _executing_batch()
     u_sel, out_sel, _ = jax.jit(jax.vmap(lambda p, t, s: solve(ctrl, p, t, s)))(p, tasks, states)
-    # only the failing lane change reads the test; the others keep its neutral value
-    assert np.asarray(out_sel.feasible).tolist() == [False, True, True, False]
-    assert np.asarray(out_sel.back_feasible).tolist()[1:] == [True, True, True]
-    assert np.asarray(out_sel.back_excess).tolist()[1:] == [0.0, 0.0, 0.0]
-    for chunk in (1, 4):  # one chunk of one; one padded chunk
-        gather = jax.jit(lambda p, t, s, chunk=chunk: solve_batch(ctrl, p, t, s, chunk))
-        u, out, _ = gather(p, tasks, states)
-        assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
-        assert np.asarray(out.back_feasible).tolist() == np.asarray(out_sel.back_feasible).tolist()
-        np.testing.assert_allclose(np.asarray(out.back_excess), np.asarray(out_sel.back_excess))
-        np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
+    # the executed lane changes fail their check and read the test, whose plan for keeping
+    # lane 1 fails behind the close leader; the other two keep the neutral value
+    assert np.asarray(out_sel.feasible).tolist() == [False, False, False, False]
+    assert np.asarray(out_sel.back_feasible).tolist() == [False, False, True, True]
+    excess = np.asarray(out_sel.back_excess)
+    assert (excess[:2] > 0).all() and excess[2:].tolist() == [0.0, 0.0]
+    # one padded chunk of 4 (the gather's chunking is tested with the iOCP's, test_loop.py)
+    u, out, _ = jax.jit(lambda p, t, s: solve_batch(ctrl, p, t, s, 4))(p, tasks, states)
+    assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
+    assert np.asarray(out.back_feasible).tolist() == np.asarray(out_sel.back_feasible).tolist()
+    np.testing.assert_allclose(np.asarray(out.back_excess), np.asarray(out_sel.back_excess))
+    np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
 
 
 def test_the_host_and_the_graph_take_the_same_abort_decision():
