@@ -133,7 +133,7 @@ def test_no_server_outlives_its_parent(smollm2, how):
         child = int(parent.stdout.readline())
         assert not process_gone(child)
         parent.send_signal(how)
-        parent.wait(20)
+        parent.wait(60)  # 20 s once expired on a machine loaded by a second job
         assert _wait_gone(child), f"server {child} outlived its parent after {how!r}"
     finally:
         parent.kill()
