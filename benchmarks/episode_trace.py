@@ -11,7 +11,8 @@ builder and offline planner; ``--condition`` names one of its conditions) and wr
 
 - ``trace_<seed>_<condition>.csv``: per control step, the state *after* the step (time,
   ego x, y, heading, speed, lane), the input applied, the switcher's status, the task,
-  the iOCP count and the violated constraint, and the ACC's leader as the assigner gave
+  the iOCP count, MPPI's effective sample size (1: the weight on one sample, whose noise
+  is the input applied) and the violated constraint, and the ACC's leader as the assigner gave
   it (centre-to-centre gap, speed) with the safety distance ``d_safe(v)`` for a leader at
   constant speed and for one braking at ``--leader-decel``;
 - ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, and the
@@ -45,6 +46,7 @@ COLUMNS = (
     "task",
     "target",
     "n_iocp",
+    "ess",
     "violation",
     "lead_gap",
     "lead_v",
@@ -83,6 +85,7 @@ class LeaderTrace:
             "task": f"{report.task.command.value}:{report.task.lane}",
             "target": f"{report.target.command.value}:{report.target.lane}",
             "n_iocp": report.iocp_steps,
+            "ess": report.ess,
             "violation": "" if report.violation is None else report.violation.constraint,
             "lead_gap": float(lon.x_lead) - ego[0] if has_leader else np.nan,
             "lead_v": float(lon.v_lead) if has_leader else np.nan,

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mpcbuilder._pytree import one_vector
+from mpcbuilder._pytree import DTYPE, one_vector
 from mpcbuilder.feasibility import Feasibility, check_feasibility
 from mpcbuilder.iocp import PREV, iocp
 from mpcbuilder.ocp import OCP
@@ -59,7 +59,8 @@ def prev_view(states: State) -> dict[str, Array]:
 class SwitchedStep(NamedTuple):
     """Outputs of one fused switcher step (device arrays).
 
-    ``path`` is the readout of the solved OCP's predicted states (None without one).
+    ``path`` is the readout of the solved OCP's predicted states (None without one);
+    ``ess`` the solver's effective sample size (NaN for a solver without one).
     """
 
     u: Array
@@ -68,7 +69,14 @@ class SwitchedStep(NamedTuple):
     feasibility: Feasibility
     path: Any
     cost: Array
+    ess: Array
     solver_state: Any
+
+
+def _ess(result: Any) -> Array:
+    """The result's effective sample size; NaN for a solver that has none (shooting)."""
+    ess = getattr(result, "ess", None)
+    return jnp.full((), jnp.nan, DTYPE) if ess is None else ess
 
 
 SolverStep = Callable[[Any, OCP, Any, Mapping[str, Any]], tuple[Any, Any]]
@@ -187,12 +195,12 @@ def switched_step(
             p, prev_, target_, rho_, x = unravel(numbers)
             result, state = solver_step(p, make_ocp(prev_, target_, rho_), solver_state, x)
             path = None if readout is None else readout(view(result.trajectory.states))
-            return result.u, path, result.cost, state
+            return result.u, path, result.cost, _ess(result), state
 
         return run
 
-    u, path, cost, state = jax.lax.switch(mode, [branch(*c) for c in candidates])
-    return SwitchedStep(u, mode, n_next, feas, path, cost, state)
+    u, path, cost, ess, state = jax.lax.switch(mode, [branch(*c) for c in candidates])
+    return SwitchedStep(u, mode, n_next, feas, path, cost, ess, state)
 
 
 def direct_step(
@@ -212,4 +220,4 @@ def direct_step(
     result, state = solver_step(params, target, solver_state, x0)
     path = None if readout is None else readout(result.trajectory.states)
     zero = jnp.zeros((), jnp.int32)
-    return SwitchedStep(result.u, zero, zero, feas, path, result.cost, state)
+    return SwitchedStep(result.u, zero, zero, feas, path, result.cost, _ess(result), state)

@@ -73,6 +73,8 @@ class SwitchResult(NamedTuple):
       feasibility: the check's arrays.
       path: the readout of the solved OCP's prediction (None without a readout).
       cost: the solver's cost of its new nominal sequence (device scalar).
+      ess: the solver's effective sample size this step (MPPI: 1 when all the weight is
+        on one sample; NaN for a solver without one; device scalar).
     """
 
     u: np.ndarray
@@ -87,6 +89,7 @@ class SwitchResult(NamedTuple):
     feasibility: Feasibility
     path: Any
     cost: Any
+    ess: Any
 
 
 _SHARED: dict[tuple[Any, ...], StructureCache] = {}
@@ -329,5 +332,6 @@ class Switcher:
             feasibility=out.feasibility,
             path=out.path,
             cost=out.cost,
+            ess=out.ess,
         )
         return result, SwitcherState(out.solver_state, n_next)

@@ -28,6 +28,8 @@ def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
         stopped = max(0.0, (v**2 - v_lead**2) / 8)
         assert float(r["d_safe_braking"]) == pytest.approx(10 + stopped, abs=2e-3)
     assert np.all(np.diff([float(r["t"]) for r in rows]) > 0)
+    ess = np.array([float(r["ess"]) for r in rows])  # MPPI with K = 1024 samples
+    assert np.all((ess >= 1.0) & (ess <= 1024.0)) and np.ptp(ess) > 0
 
 
 def test_trace_refuses_what_it_cannot_trace():

@@ -180,6 +180,7 @@ def test_builder_runs_on_the_shooting_solver_too():
         statuses.append(rep.status)
         sim.step(u)
         assert np.all(np.isfinite(u))
+        assert np.isnan(rep.ess)  # a solver without sample weights has no ESS
     assert statuses[:4] == [SwitchStatus.ASSISTED] * 3 + [SwitchStatus.REJECTED]
 
 
@@ -323,6 +324,9 @@ def test_the_chosen_solve_is_the_one_algorithm_2_names():
         res, state = sw.step(prev, target, state, X0)
         assert res.mode is mode
         np.testing.assert_allclose(res.u, want.u, rtol=1e-5, atol=1e-6)
+        # ...and reports that solve's effective sample size, not another branch's.
+        np.testing.assert_allclose(float(res.ess), float(want.ess), rtol=1e-4)
+        assert 1.0 <= float(res.ess) <= solver.params.num_samples
 
 
 def test_one_compilation_and_one_dispatch_per_step_whatever_the_numbers():

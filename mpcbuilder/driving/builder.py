@@ -347,6 +347,7 @@ class MPCBuilder:
             path=np.asarray(res.path),
             cost=float(res.cost),
             latency_s=time.perf_counter() - t0,
+            ess=float(res.ess),
         )
         return u, report
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -29,6 +30,8 @@ class StepReport:
       path: predicted ego ``(x, y)`` over the horizon, ``(N + 1, 2)``.
       cost: MPPI cost of the solved OCP's new nominal sequence.
       latency_s: wall time of the whole step (assign + compose + check + solve).
+      ess: MPPI's effective sample size this step (1: all the weight on one sample, whose
+        noise is then the input applied; NaN for a solver without one).
     """
 
     status: SwitchStatus
@@ -40,6 +43,7 @@ class StepReport:
     path: np.ndarray
     cost: float
     latency_s: float
+    ess: float = math.nan
 
 
 @dataclasses.dataclass
