@@ -15,8 +15,8 @@ builder and offline planner; ``--condition`` names one of its conditions) and wr
   is the input applied) and the violated constraint, and the ACC's leader as the assigner gave
   it (centre-to-centre gap, speed) with the safety distance ``d_safe(v)`` for a leader at
   constant speed and for one braking at ``--leader-decel``;
-- ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, and the
-  acceleration, with the switcher's iOCP steps shaded.
+- ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, the
+  acceleration and MPPI's ESS, with the switcher's iOCP steps shaded.
 
 The GIF of the same episode: ``python examples/highway_demo.py --seed SEED``.
 """
@@ -104,8 +104,15 @@ def trace_episode(
     method: str = "mpcbuilder",
     steps: int | None = None,
     leader_decel: float = 4.0,
+    min_ess: float | None = None,
 ) -> tuple[list[dict[str, Any]], Any]:
-    """Run one episode of the experiment with the trace hook: ``(rows, EpisodeLog)``."""
+    """Run one episode of the experiment with the trace hook: ``(rows, EpisodeLog)``.
+
+    ``min_ess`` replaces the condition's MPPI effective-sample-size floor (a fraction of
+    K) when given: the same episode with the weights kept from collapsing.
+    """
+    import dataclasses
+
     from benchmarks.experiment.conditions import CONDITIONS, episode_specs
     from benchmarks.experiment.factories import make_adapter, make_builder, make_planner
     from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
@@ -114,7 +121,12 @@ def trace_episode(
         raise ValueError(f"unknown condition {condition!r}; choose from {sorted(CONDITIONS)}")
     if method == "pid":
         raise ValueError("the trace reads the MPC builder's ACC: method mpcbuilder or direct")
-    (spec,) = episode_specs([CONDITIONS[condition]], [seed], methods=(method,), max_steps=steps)
+    cond = CONDITIONS[condition]
+    if min_ess is not None:
+        if not 0.0 <= min_ess <= 1.0:
+            raise ValueError(f"min_ess must be in [0, 1] (a fraction of K), got {min_ess}")
+        cond = dataclasses.replace(cond, min_ess=min_ess)
+    (spec,) = episode_specs([cond], [seed], methods=(method,), max_steps=steps)
     adapter, builder = make_adapter(spec), make_builder(spec)
     hook = LeaderTrace(builder, leader_decel)
     log = run_episode(
@@ -146,7 +158,7 @@ def plot_trace(rows: Sequence[dict[str, Any]], path: Path, title: str, leader_de
 
     col = {k: np.array([r[k] for r in rows]) for k in COLUMNS}
     t = col["t"].astype(float)
-    fig, (ax_v, ax_g, ax_a) = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    fig, (ax_v, ax_g, ax_a, ax_e) = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
     ax_v.plot(t, col["v"], color="tab:green", label="ego")
     ax_v.plot(t, col["lead_v"], color="tab:purple", label="ACC's leader")
     ax_v.set_ylabel("speed [m/s]")
@@ -164,9 +176,12 @@ def plot_trace(rows: Sequence[dict[str, Any]], path: Path, title: str, leader_de
     ax_g.set_ylabel("[m]")
     ax_a.plot(t, col["a"], color="tab:blue")
     ax_a.set_ylabel("acceleration [m/s²]")
-    ax_a.set_xlabel("time [s]   (shaded: iOCP steps)")
+    # ESS 1: the input applied is one sample's noise (NaN for a solver without weights)
+    ax_e.semilogy(t, col["ess"].astype(float), color="tab:gray")
+    ax_e.set_ylabel("MPPI's ESS")
+    ax_e.set_xlabel("time [s]   (shaded: iOCP steps)")
     iocp = col["status"] == "ASSISTED"
-    for ax in (ax_v, ax_g, ax_a):
+    for ax in (ax_v, ax_g, ax_a, ax_e):
         band = ax.get_xaxis_transform()
         ax.fill_between(t, 0, 1, where=iocp, color="orange", alpha=0.15, transform=band)
     for ax in (ax_v, ax_g):
@@ -190,15 +205,30 @@ def main(argv: Sequence[str] | None = None) -> None:
         default=4.0,
         help="the leader braking of the second safety distance shown [m/s^2] (default 4)",
     )
+    p.add_argument(
+        "--min-ess",
+        type=float,
+        default=None,
+        help="MPPI's ESS floor as a fraction of K, replacing the condition's (default: its own)",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/trace"))
     args = p.parse_args(argv)
     if args.leader_decel < 0:
         p.error("--leader-decel must be >= 0")
+    if args.min_ess is not None and not 0.0 <= args.min_ess <= 1.0:
+        p.error("--min-ess must be in [0, 1]")
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, log = trace_episode(args.seed, args.condition, args.method, args.steps, args.leader_decel)
+    rows, log = trace_episode(
+        args.seed, args.condition, args.method, args.steps, args.leader_decel, args.min_ess
+    )
     end = "collision" if log.crashed else "off-road" if log.offroad else "no collision"
-    stem = f"trace_{args.seed}_{args.condition}"
-    title = f"seed {args.seed}, {args.condition}, {args.method}: {end} after {len(rows)} steps"
+    floor = "" if args.min_ess is None else f"_ess{args.min_ess:g}"
+    stem = f"trace_{args.seed}_{args.condition}{floor}"
+    floor_text = "" if args.min_ess is None else f", ESS >= {args.min_ess:g} K"
+    title = (
+        f"seed {args.seed}, {args.condition}{floor_text}, {args.method}: "
+        f"{end} after {len(rows)} steps"
+    )
     print(title)
     print(f"  {write_csv(rows, args.out / f'{stem}.csv')}")
     print(f"  {plot_trace(rows, args.out / f'{stem}.png', title, args.leader_decel)}")

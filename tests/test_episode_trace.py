@@ -32,6 +32,15 @@ def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
     assert np.all((ess >= 1.0) & (ess <= 1024.0)) and np.ptp(ess) > 0
 
 
+def test_the_ess_floor_replaces_the_conditions(tmp_path):
+    """--min-ess 0.05 keeps at least 5 % of K = 1024 samples in the weights at every step."""
+    episode_trace.main(
+        ["--seed", "1085", "--steps", "20", "--min-ess", "0.05", "--out", str(tmp_path)]
+    )
+    rows = list(csv.DictReader(open(tmp_path / "trace_1085_main_ess0.05.csv")))
+    assert len(rows) == 20 and all(float(r["ess"]) >= 0.05 * 1024 for r in rows)
+
+
 def test_trace_refuses_what_it_cannot_trace():
     with pytest.raises(ValueError, match="unknown condition"):
         episode_trace.trace_episode(1, condition="mian")
@@ -39,3 +48,7 @@ def test_trace_refuses_what_it_cannot_trace():
         episode_trace.trace_episode(1, method="pid")
     with pytest.raises(SystemExit):
         episode_trace.main(["--seed", "1", "--leader-decel", "-1"])
+    with pytest.raises(SystemExit):
+        episode_trace.main(["--seed", "1", "--min-ess", "2"])
+    with pytest.raises(ValueError, match="min_ess must be in"):
+        episode_trace.trace_episode(1, min_ess=-0.1)
