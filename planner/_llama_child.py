@@ -41,7 +41,10 @@ def main() -> int:
     _die_with_parent()
     if os.getppid() != parent:  # the parent died before prctl took effect
         return 1
-    signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
+    # The kernel's default action, not a Python handler: a handler runs only when the main
+    # thread is back in bytecode, which it may never be while llama.cpp's code blocks; and
+    # SIG_DFL also undoes an "ignore" inherited from whoever started the parent.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     cpus = config.get("cpus")
     if cpus and hasattr(os, "sched_setaffinity"):
         try:
@@ -86,8 +89,9 @@ def main() -> int:
         done.wait()
     except KeyboardInterrupt:
         pass
-    del server
-    os._exit(0)  # llama.cpp's threads need not be joined: the process is done
+    # No `del server`: its destructor joins llama.cpp's HTTP threads, which can block, and
+    # the process is done anyway (the kernel closes the socket and frees the model).
+    os._exit(0)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,15 @@ def _wait_gone(pid: int, within_s: float = 10.0) -> bool:
     return process_gone(pid)
 
 
+def _where(pid: int) -> str:
+    """A live process's state and the kernel function it sleeps in (for a failure message)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split(") ", 1)[1].split()[0]
+        return f"state {state}, waiting in {Path(f'/proc/{pid}/wchan').read_text() or '?'}"
+    except OSError as err:
+        return f"no /proc entry ({err})"
+
+
 # -- finding the model ---------------------------------------------------------------------
 
 
@@ -109,12 +118,15 @@ def test_a_taken_port_fails_within_bounded_time(smollm2):
 
 _PARENT = textwrap.dedent(
     """
-    import sys, time
+    import signal, sys, time
     sys.path.insert(0, {repo!r})
     from planner.local_models import find_model
     from planner.local_server import LocalServer
     server = LocalServer(find_model("smollm2"), threads=1, n_ctx=512)
-    print(server.pid, flush=True)
+    # The parent's own signal state, inherited from pytest: reported if the test fails.
+    state = (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT),
+             sorted(signal.pthread_sigmask(signal.SIG_BLOCK, [])))
+    print(server.pid, repr(state), flush=True)
     time.sleep(120)
     """
 )
@@ -130,11 +142,18 @@ def test_no_server_outlives_its_parent(smollm2, how):
         text=True,
     )
     try:
-        child = int(parent.stdout.readline())
+        pid, state = parent.stdout.readline().split(" ", 1)
+        child = int(pid)
         assert not process_gone(child)
         parent.send_signal(how)
-        parent.wait(60)  # 20 s once expired on a machine loaded by a second job
-        assert _wait_gone(child), f"server {child} outlived its parent after {how!r}"
+        try:
+            parent.wait(60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the parent survived {how!r}; its signal state: {state.strip()}")
+        assert _wait_gone(child), (
+            f"server {child} outlived its parent after {how!r}: {_where(child)}; "
+            f"the parent's signal state: {state.strip()}"
+        )
     finally:
         parent.kill()
         parent.wait()
