@@ -12,7 +12,9 @@ builder and offline planner; ``--condition`` names one of its conditions) and wr
 - ``trace_<seed>_<condition>.csv``: per control step, the state *after* the step (time,
   ego x, y, heading, speed, lane), the input applied, the switcher's status, the task,
   the iOCP count, MPPI's effective sample size (1: the weight on one sample, whose noise
-  is the input applied) and the violated constraint, and the ACC's leader as the assigner gave
+  is the input applied), the violated constraint, the lesser-evil abort test on the steps
+  that ran it (taken or declined, and the excess of the lane change and of keeping the
+  origin lane it compared), and the ACC's leader as the assigner gave
   it (centre-to-centre gap, speed) with the safety distance ``d_safe(v)`` for a leader at
   constant speed and for one braking at ``--leader-decel``;
 - ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, the
@@ -48,11 +50,25 @@ COLUMNS = (
     "n_iocp",
     "ess",
     "violation",
+    "abort",
+    "abort_lc_excess",
+    "abort_keep_excess",
     "lead_gap",
     "lead_v",
     "d_safe_constant",
     "d_safe_braking",
 )
+
+
+def _abort_columns(check: Any) -> dict[str, Any]:
+    """The abort test's verdict and its two excesses; blank and NaN on steps without one."""
+    if check is None:
+        return {"abort": "", "abort_lc_excess": np.nan, "abort_keep_excess": np.nan}
+    return {
+        "abort": "taken" if check.aborted else "declined",
+        "abort_lc_excess": check.lane_change_excess,
+        "abort_keep_excess": check.keep_excess,
+    }
 
 
 class LeaderTrace:
@@ -87,6 +103,7 @@ class LeaderTrace:
             "n_iocp": report.iocp_steps,
             "ess": report.ess,
             "violation": "" if report.violation is None else report.violation.constraint,
+            **_abort_columns(report.abort_check),
             "lead_gap": float(lon.x_lead) - ego[0] if has_leader else np.nan,
             "lead_v": float(lon.v_lead) if has_leader else np.nan,
             "d_safe_constant": np.nan,

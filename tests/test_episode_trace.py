@@ -28,8 +28,20 @@ def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
         stopped = max(0.0, (v**2 - v_lead**2) / 8)
         assert float(r["d_safe_braking"]) == pytest.approx(10 + stopped, abs=2e-3)
     assert np.all(np.diff([float(r["t"]) for r in rows]) > 0)
+    assert all(
+        r["abort"] == "" and r["abort_lc_excess"] == "nan" for r in rows if not r["violation"]
+    )
     ess = np.array([float(r["ess"]) for r in rows])  # MPPI with K = 1024 samples
     assert np.all((ess >= 1.0) & (ess <= 1024.0)) and np.ptp(ess) > 0
+
+
+def test_the_abort_test_is_traced_where_it_runs():
+    """Seed 1088, braking_abort: the lane change to the left asked at step 0 fails its check
+    at step 1, and the solved plan for keeping lane 2 fails it by less: the abort is taken."""
+    rows, _ = episode_trace.trace_episode(1088, condition="braking_abort", steps=3)
+    assert [r["abort"] for r in rows] == ["", "taken", ""]
+    lc, keep = rows[1]["abort_lc_excess"], rows[1]["abort_keep_excess"]
+    assert 0 < keep < lc and rows[1]["task"] == "IDLE:2" and rows[0]["task"] == "LANE_LEFT:1"
 
 
 def test_the_ess_floor_replaces_the_conditions(tmp_path):

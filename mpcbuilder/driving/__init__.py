@@ -15,10 +15,11 @@ from mpcbuilder.driving.composer import Composer
 from mpcbuilder.driving.feedback import Feedback, SwitchStatus
 from mpcbuilder.driving.menu import MenuEntry, Verdict
 from mpcbuilder.driving.scene import Observation
-from mpcbuilder.driving.step_report import BuilderStats, StepReport
+from mpcbuilder.driving.step_report import AbortCheck, BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task
 
 __all__ = [
+    "AbortCheck",
     "Assigner",
     "Assignment",
     "BuilderStats",

@@ -22,7 +22,7 @@ from mpcbuilder.driving.composer import Composer
 from mpcbuilder.driving.feedback import Feedback, SwitchStatus
 from mpcbuilder.driving.menu import MenuEntry, Verdict, check_all
 from mpcbuilder.driving.scene import Observation
-from mpcbuilder.driving.step_report import LANE_REACHED, BuilderStats, StepReport
+from mpcbuilder.driving.step_report import LANE_REACHED, AbortCheck, BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.feasibility import check_feasibility
 from mpcbuilder.jit_cache import StructureCache
@@ -329,8 +329,10 @@ class MPCBuilder:
         )
         u, violation = res.u, res.violation
         status = self._advance(res)
+        abort_check = None
         if not res.feasible and not switching and self._executing_lane_change(obs):
-            if self._going_back_is_worse(res, obs, x0, before):
+            abort_check = self._abort_check(res, obs, x0, before)
+            if abort_check is not None and not abort_check.aborted:
                 self.stats.abort_declined += 1
             else:
                 self._abort(violation)
@@ -348,6 +350,7 @@ class MPCBuilder:
             cost=float(res.cost),
             latency_s=time.perf_counter() - t0,
             ess=float(res.ess),
+            abort_check=abort_check,
         )
         return u, report
 
@@ -392,16 +395,17 @@ class MPCBuilder:
             and obs.ego_lane == task.origin
         )
 
-    def _going_back_is_worse(
+    def _abort_check(
         self, res: SwitchResult, obs: Observation, x0: dict, before: SwitcherState
-    ) -> bool:
-        """With ``lesser_evil``: keeping the origin lane fails the check by no less than
-        the lane change does, checked with the lane change's inputs or, with
-        ``abort_solves_keep``, with a plan solved for keeping the lane. (The switch into a
-        lane change is taken when it is no worse than keeping the lane, and the abort only
-        when going back is strictly better, so the two never alternate.)"""
+    ) -> AbortCheck | None:
+        """With ``lesser_evil``, the abort test: go back only when keeping the origin lane
+        fails the check by strictly less than the lane change does, checked with the lane
+        change's inputs or, with ``abort_solves_keep``, with a plan solved for keeping
+        the lane. (The switch into a lane change is taken when it is no worse than
+        keeping the lane, and the abort only when going back is strictly better, so the
+        two never alternate.) None without ``lesser_evil``: the abort is unconditional."""
         if not self.switcher.lesser_evil:
-            return False
+            return None
         keep = self.composer(self.assigner.assign(Task.keep(self._task.origin), obs))
         solver = before.solver
         inputs = solver.nominal
@@ -409,7 +413,9 @@ class MPCBuilder:
             result, _ = self.solver.step(keep, solver, x0)
             inputs = as_previous_inputs(result.nominal)
         back = check_feasibility(keep, x0, inputs, solver.u_prev)
-        return not bool(back.feasible) and float(back.excess) >= float(res.feasibility.excess)
+        lane_change, keep_excess = float(res.feasibility.excess), float(back.excess)
+        worse = not bool(back.feasible) and keep_excess >= lane_change
+        return AbortCheck(lane_change, keep_excess, not worse)
 
     def _abort(self, violation: Violation | None) -> None:
         """The lane change being executed turned infeasible (a car closing in the target

@@ -17,6 +17,23 @@ LANE_REACHED = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
+class AbortCheck:
+    """The lesser-evil abort test of a lane change that turned infeasible (one step).
+
+    Attributes:
+      lane_change_excess: the lane change's ``Feasibility.excess`` this step (the check
+        of its own solve).
+      keep_excess: keeping the origin lane's excess, checked with the lane change's
+        inputs or, with ``abort_solves_keep``, with a plan solved for keeping the lane.
+      aborted: whether the builder went back (keeping the lane strictly better).
+    """
+
+    lane_change_excess: float
+    keep_excess: float
+    aborted: bool
+
+
+@dataclasses.dataclass(frozen=True)
 class StepReport:
     """What happened in one control step.
 
@@ -32,6 +49,9 @@ class StepReport:
       latency_s: wall time of the whole step (assign + compose + check + solve).
       ess: MPPI's effective sample size this step (1: all the weight on one sample, whose
         noise is then the input applied; NaN for a solver without one).
+      abort_check: the abort test's numbers on a step that ran it (a lane change under
+        way turned infeasible before the ego left its lane, with ``lesser_evil``), else
+        None.
     """
 
     status: SwitchStatus
@@ -44,6 +64,7 @@ class StepReport:
     cost: float
     latency_s: float
     ess: float = math.nan
+    abort_check: AbortCheck | None = None
 
 
 @dataclasses.dataclass

@@ -80,6 +80,7 @@ def test_the_host_and_the_graph_take_the_same_abort_decision():
     builder.reset(sim.obs(), key=5)
     u, rep = builder.step(sim.obs(), Command.LANE_LEFT)
     assert rep.status is SwitchStatus.FEASIBLE and builder.task == Task(Command.LANE_LEFT, 0, 1)
+    assert rep.abort_check is None  # a feasible step runs no abort test
     sim.step(u)
     state = jax.tree.map(jnp.asarray, builder.solver_state)
     sim.vehicles = np.vstack([np.array(ALONGSIDE) + [sim.ego[0], 0, 0, 0], sim.vehicles])
@@ -104,3 +105,10 @@ def test_the_host_and_the_graph_take_the_same_abort_decision():
     assert (stats["aborted"], stats["abort_declined"]) == (host.aborted, host.abort_declined)
     assert host.aborted + host.abort_declined == 1
     np.testing.assert_allclose(np.asarray(u_graph), u_host, atol=1e-3)
+    # the report carries the test's numbers: the graph's check of keeping lane 1, and the
+    # verdict "strictly better to go back"
+    check = rep.abort_check
+    assert check is not None and check.aborted == bool(host.aborted)
+    assert check.aborted == (check.keep_excess < check.lane_change_excess)
+    assert check.lane_change_excess > 0
+    np.testing.assert_allclose(check.keep_excess, float(outcome.back_excess), rtol=1e-3)
