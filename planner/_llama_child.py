@@ -89,8 +89,8 @@ def main() -> int:
         done.wait()
     except KeyboardInterrupt:
         pass
-    # No `del server`: its destructor joins llama.cpp's HTTP threads, which can block, and
-    # the process is done anyway (the kernel closes the socket and frees the model).
+    # No `del server` first: the kernel closes the socket and frees the model at exit, and
+    # a destructor in native code is one more thing that could hold the exit up.
     os._exit(0)
 
 

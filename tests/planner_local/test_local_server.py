@@ -122,8 +122,12 @@ _PARENT = textwrap.dedent(
     sys.path.insert(0, {repo!r})
     from planner.local_models import find_model
     from planner.local_server import LocalServer
+    # The signals as an interactive program has them: pytest started in the background by
+    # a shell without job control ignores SIGINT, and this script would inherit that.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     server = LocalServer(find_model("smollm2"), threads=1, n_ctx=512)
-    # The parent's own signal state, inherited from pytest: reported if the test fails.
+    # The parent's signal state, reported if the test fails.
     state = (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT),
              sorted(signal.pthread_sigmask(signal.SIG_BLOCK, [])))
     print(server.pid, repr(state), flush=True)
