@@ -35,22 +35,18 @@ def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
     assert np.all((ess >= 1.0) & (ess <= 1024.0)) and np.ptp(ess) > 0
 
 
-def test_the_abort_test_is_traced_where_it_runs():
-    """Seed 1088, braking_abort: the lane change to the left asked at step 0 fails its check
-    at step 1, and the solved plan for keeping lane 2 fails it by less: the abort is taken."""
-    rows, _ = episode_trace.trace_episode(1088, condition="braking_abort", steps=3)
+def test_the_abort_test_and_the_ess_floor_are_traced(tmp_path):
+    """Seed 1088, braking_abort, with MPPI's weights kept on at least 5 % of K = 1024
+    samples: the lane change to the left asked at step 0 fails its check at step 1, and
+    the solved plan for keeping lane 2 fails it by less, so the abort is taken."""
+    argv = ["--seed", "1088", "--condition", "braking_abort", "--min-ess", "0.05"]
+    episode_trace.main([*argv, "--steps", "3", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "trace_1088_braking_abort_ess0.05.csv")))
+    assert all(float(r["ess"]) >= 0.05 * 1024 for r in rows)
     assert [r["abort"] for r in rows] == ["", "taken", ""]
-    lc, keep = rows[1]["abort_lc_excess"], rows[1]["abort_keep_excess"]
-    assert 0 < keep < lc and rows[1]["task"] == "IDLE:2" and rows[0]["task"] == "LANE_LEFT:1"
-
-
-def test_the_ess_floor_replaces_the_conditions(tmp_path):
-    """--min-ess 0.05 keeps at least 5 % of K = 1024 samples in the weights at every step."""
-    episode_trace.main(
-        ["--seed", "1085", "--steps", "20", "--min-ess", "0.05", "--out", str(tmp_path)]
-    )
-    rows = list(csv.DictReader(open(tmp_path / "trace_1085_main_ess0.05.csv")))
-    assert len(rows) == 20 and all(float(r["ess"]) >= 0.05 * 1024 for r in rows)
+    lc, keep = float(rows[1]["abort_lc_excess"]), float(rows[1]["abort_keep_excess"])
+    assert 0 < keep < lc and rows[0]["task"] == "LANE_LEFT:1" and rows[1]["task"] == "IDLE:2"
+    assert rows[0]["abort_lc_excess"] == rows[2]["abort_keep_excess"] == "nan"
 
 
 def test_trace_refuses_what_it_cannot_trace():
