@@ -312,6 +312,49 @@ def test_closing_speed_margin_changes_feasibility(make_stage, evaluate):
     close(evaluate(kbm + braking, stage)[1][2], 1.125)
 
 
+def test_adaptive_cruise_predicts_a_braking_leader_until_it_stops(make_stage, evaluate):
+    """A leader 50 m ahead at 20 m/s braking at 5 m/s^2: at t = 1 s it is 20 - 2.5 = 17.5 m
+    further at 15 m/s; it stops after 4 s, 40 m further, and stays there."""
+    kbm = KinematicBicycle()
+    acc = AdaptiveCruise(
+        x_lead=50.0, v_lead=20.0, a_lead=-5.0, d_safe_acc=10.0, brake_decel=4.0, weights=Q_LON
+    )
+    x = {"x": 0.0, "y": 0.0, "theta": 0.0, "v": 25.0}
+    for t, x_pv, v_pv in [(1.0, 67.5, 15.0), (4.0, 90.0, 0.0), (6.0, 90.0, 0.0)]:
+        _, g, _, _ = evaluate(kbm + acc, make_stage(kbm, x, (0.0, 0.0), (0.0, 0.0), t=t))
+        close(acc.leader(t), (x_pv, v_pv), atol=1e-5)
+        # d_safe at the predicted leader's speed: 10 + (25 - v_pv)^2 / (2 * 4)
+        close(g[2], 10.0 + (25.0 - v_pv) ** 2 / 8.0 - x_pv, rtol=1e-5)
+    # an accelerating leader is held at its acceleration: 50 + 20 + 1 at t = 1 s
+    close(AdaptiveCruise(x_lead=50.0, v_lead=20.0, a_lead=2.0).leader(1.0), (71.0, 22.0))
+
+
+def test_adaptive_cruise_a_lead_zero_is_the_constant_speed_leader(make_stage, evaluate):
+    """The default prediction is bit for bit Table I's ``x_lead + v_lead * t``."""
+    kbm = KinematicBicycle()
+    x = {"x": 3.0, "y": 0.0, "theta": 0.0, "v": 27.0}
+    for t in (0.0, 0.35, 1.0):
+        acc = AdaptiveCruise(x_lead=41.3, v_lead=21.7, brake_decel=4.0, leader_decel=4.0)
+        _, g, _, _ = evaluate(kbm + acc, make_stage(kbm, x, (0.0, 0.0), (0.0, 0.0), t=t))
+        x_pv = np.float32(41.3) + np.float32(21.7) * np.float32(t)
+        d_safe = acc.safety_distance(np.float32(27.0), np.float32(21.7))
+        assert np.asarray(g[2]) == np.asarray(d_safe - (x_pv - np.float32(3.0)))
+
+
+def test_adaptive_cruise_a_lead_is_a_number_not_structure():
+    """A new measured acceleration reuses the compiled program."""
+    traces = []
+
+    @jax.jit
+    def gap_at_one_second(acc):
+        traces.append(1)
+        return acc.leader(1.0)[0]
+
+    for a in (0.0, -3.0, 1.5):
+        close(gap_at_one_second(AdaptiveCruise(x_lead=0.0, v_lead=10.0, a_lead=a)), 10 + a / 2)
+    assert len(traces) == 1
+
+
 def _acc_margin(v, v_lead, brake, leader, make_stage, evaluate):
     """The ACC's safety margin beyond d_safe_acc at ego speed v (gap 0 so g = d_safe)."""
     kbm = KinematicBicycle()

@@ -66,7 +66,10 @@ class ConstantSpeed(Primitive):
 class AdaptiveCruise(Primitive):
     """Adaptive cruise control (Table I, ACC): keep ``d_acc`` behind the leader.
 
-    The leader is predicted at constant speed, ``x_pv(t) = x_lead + v_lead * t``.
+    The leader is predicted at its acceleration now, held until it stops:
+    ``x_pv(t) = x_lead + v_lead * tau + a_lead * tau^2 / 2`` with ``tau = t`` or, for a
+    braking leader, ``tau = min(t, v_lead / -a_lead)``; the default ``a_lead = 0`` is Table
+    I's leader at constant speed, ``x_pv(t) = x_lead + v_lead * t``.
     ``J = Q . (||(x_pv - x) - d_ref||^2, ||a||^2, ||a_dot||^2)`` with the target gap
     ``d_ref = d_acc + time_gap * v`` (Table I: ``time_gap = 0``, a constant ``d_acc``; a
     constant 20 m at 25 m/s is a 0.6 s time gap, so the highway loop adds one): Table I writes
@@ -80,8 +83,9 @@ class AdaptiveCruise(Primitive):
     ``closing^2 / (2 (b - b_l))`` if the ego matches the leader's speed before the leader
     stops, else the difference of the stopping distances ``v^2 / 2b - v_lead^2 / 2b_l``
     (``b_l = b`` is the responsibility-sensitive-safety distance without reaction time).
-    The leader's prediction ``x_pv`` stays at constant speed; only the margin assumes its
-    braking, which a 1 s horizon does not see by itself. With the default
+    The margin is taken at the predicted leader's speed ``v_pv(t) = v_lead + a_lead * tau``
+    of each step; with ``a_lead = 0`` the prediction stays at constant speed and only the
+    margin assumes its braking, which a 1 s horizon does not see by itself. With the default
     ``brake_decel = inf`` the margin vanishes, and what remains departs from Table I's
     ``d_safe^acc - ||x - x_pv||`` in one point: the distance is the *signed* gap
     ``x_pv - x``, not its norm. The two agree while the predicted leader is ahead
@@ -95,6 +99,9 @@ class AdaptiveCruise(Primitive):
 
     Attributes:
       x_lead, v_lead: leader position [m] and speed [m/s] now.
+      a_lead: leader acceleration now [m/s^2], held over the horizon until the leader
+        stops; default 0 (Table I: a leader at constant speed). A caller that trusts only
+        measured braking passes ``min(0, a)``.
       d_acc: target centre-to-centre gap at standstill [m], default 20.
       time_gap: extra target gap per unit of ego speed [s], default 0 (Table I).
       d_safe_acc: minimum centre-to-centre gap [m], default 10 (a 5 m bumper gap).
@@ -110,6 +117,7 @@ class AdaptiveCruise(Primitive):
 
     x_lead: Array = 0.0
     v_lead: Array = 0.0
+    a_lead: Array = 0.0
     d_acc: Array = 20.0
     time_gap: Array = 0.0
     d_safe_acc: Array = 10.0
@@ -126,6 +134,7 @@ class AdaptiveCruise(Primitive):
             (
                 "x_lead",
                 "v_lead",
+                "a_lead",
                 "d_acc",
                 "time_gap",
                 "d_safe_acc",
@@ -144,9 +153,19 @@ class AdaptiveCruise(Primitive):
     def inequality_names(self) -> tuple[str, ...]:
         return ("a_min", "a_max", "d_safe")
 
+    def leader(self, t: Array) -> tuple[Array, Array]:
+        """The predicted leader's ``(x_pv, v_pv)`` at time ``t`` from now (see above)."""
+        a = self.a_lead
+        braking = a < 0
+        # A braking leader stops and stays; the wheres keep v / 0 out of the other branch,
+        # and with a = 0 the prediction is bit for bit the constant-speed one.
+        t_stop = jnp.where(braking, self.v_lead / jnp.where(braking, -a, 1.0), jnp.inf)
+        tau = jnp.minimum(t, t_stop)
+        return self.x_lead + self.v_lead * tau + 0.5 * a * tau**2, self.v_lead + a * tau
+
     def gap(self, s: Stage) -> Array:
         """Centre-to-centre distance to the predicted leader at this step."""
-        return self.x_lead + self.v_lead * s.t - s.x["x"]
+        return self.leader(s.t)[0] - s.x["x"]
 
     def safety_distance(self, v: Array, v_lead: Array) -> Array:
         """``d_safe`` of an ego at speed ``v`` behind a leader at ``v_lead`` (see above)."""
@@ -166,7 +185,7 @@ class AdaptiveCruise(Primitive):
         return self.d_safe_acc + jnp.where(moving, matched, stopped)
 
     def safe_distance(self, s: Stage) -> Array:
-        return self.safety_distance(s.x["v"], self.v_lead)
+        return self.safety_distance(s.x["v"], self.leader(s.t)[1])
 
     def cost(self, s: Stage) -> Array:
         a2, a_rate2 = _accel_terms(s)
