@@ -139,9 +139,7 @@ def trace_episode(
     if method == "pid":
         raise ValueError("the trace reads the MPC builder's ACC: method mpcbuilder or direct")
     cond = CONDITIONS[condition]
-    if min_ess is not None:
-        if not 0.0 <= min_ess <= 1.0:
-            raise ValueError(f"min_ess must be in [0, 1] (a fraction of K), got {min_ess}")
+    if min_ess is not None:  # MPPIParams refuses a value outside [0, 1]
         cond = dataclasses.replace(cond, min_ess=min_ess)
     (spec,) = episode_specs([cond], [seed], methods=(method,), max_steps=steps)
     adapter, builder = make_adapter(spec), make_builder(spec)
