@@ -111,6 +111,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "(beyond the paper)",
     )
     what.add_argument(
+        "--measured-braking",
+        action="store_true",
+        help="add both MPC methods with --braking-leader's ACC predicting its leader at "
+        "the leader's measured braking (beyond the paper)",
+    )
+    what.add_argument(
         "--ess-floor",
         action="store_true",
         help="add both MPC methods with MPPI's effective-sample-size floor at 1%% of K "
@@ -319,6 +325,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["menu"])
     if args.braking_leader:
         out.append(CONDITIONS["braking_leader"])
+    if args.measured_braking:
+        out.append(CONDITIONS["measured_braking"])
     if args.ess_floor:
         out.append(CONDITIONS["ess_floor"])
     if args.abort_solved:

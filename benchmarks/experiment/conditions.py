@@ -95,6 +95,8 @@ class Condition:
         leader, as the tuned configuration has it).
       engage_at_safe_distance: the ACC takes over once its safety distance reaches the
         leader (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at ``2 d_ref``).
+      predict_leader_braking: the ACC predicts its leader at the leader's measured braking
+        (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
       min_ess: MPPI's effective-sample-size floor, a fraction of K (0: none).
       abort_solves_keep: LVLM-MPCBuilder's abort test checks keeping the origin lane with
         a plan of its own (:class:`~mpcbuilder.driving.MPCBuilder`; False: with the lane
@@ -113,6 +115,7 @@ class Condition:
     ego_target_speed: float | None = None
     leader_decel: float = 0.0
     engage_at_safe_distance: bool = False
+    predict_leader_braking: bool = False
     min_ess: float = 0.0
     abort_solves_keep: bool = False
 
@@ -173,6 +176,18 @@ BRAKING_LEADER = Condition(
     leader_decel=4.0,
     engage_at_safe_distance=True,
 )
+#: Beyond the paper: braking_leader, and the ACC predicts its leader at the leader's
+#: measured braking (held until it stops) instead of at constant speed: the collisions of
+#: braking_abort at scale were behind leaders braking at 5-6 m/s^2 (docs/design/closed_loop.md).
+MEASURED_BRAKING = Condition(
+    "measured_braking",
+    "braking_leader, and the ACC predicts its leader at the leader's measured braking "
+    "(beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    leader_decel=4.0,
+    engage_at_safe_distance=True,
+    predict_leader_braking=True,
+)
 #: Beyond the paper: MPPI raises its temperature until 1 % of the samples carry weight,
 #: so that the warm start cannot take all the weight for many steps in a row.
 ESS_FLOOR = Condition(
@@ -212,6 +227,7 @@ CONDITIONS: dict[str, Condition] = {
         EGO_SEEN,
         ALGORITHM2,
         BRAKING_LEADER,
+        MEASURED_BRAKING,
         ESS_FLOOR,
         ABORT_SOLVED,
         BRAKING_ABORT,

@@ -60,6 +60,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         lesser_evil=b.get("lesser_evil", False),  # rows from before the rule ran without it
         leader_decel=b.get("leader_decel", 0.0),
         engage_at_safe_distance=b.get("engage_at_safe_distance", False),
+        predict_leader_braking=b.get("predict_leader_braking", False),
         min_ess=b.get("min_ess", 0.0),
         abort_solves_keep=b.get("abort_solves_keep", False),
     )

@@ -95,6 +95,8 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         out["leader_decel"] = float(condition.leader_decel)
     if condition.engage_at_safe_distance:
         out["engage_at_safe_distance"] = True
+    if condition.predict_leader_braking:
+        out["predict_leader_braking"] = True
     if condition.min_ess:
         out["min_ess"] = float(condition.min_ess)
     return out

@@ -1,7 +1,7 @@
 """The controller's options against the main condition, episode by episode: what an
-option of the ACC, of MPPI or of the abort test (``braking_leader``, ``ess_floor``,
-``abort_solved``, ``braking_abort``) changes on the same seeds, the same scenes and the
-same planner.
+option of the ACC, of MPPI or of the abort test (``braking_leader``, ``measured_braking``,
+``ess_floor``, ``abort_solved``, ``braking_abort``) changes on the same seeds, the same
+scenes and the same planner.
 
 A paired view, because two conditions on the same seeds share their traffic: an
 episode's collision either stays, goes or appears, and the difference of the travel
@@ -22,7 +22,13 @@ __all__ = ["option_conditions", "options_section"]
 
 def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
     """The conditions that change a controller option and nothing else of ``main``."""
-    fields = ("leader_decel", "engage_at_safe_distance", "min_ess", "abort_solves_keep")
+    fields = (
+        "leader_decel",
+        "engage_at_safe_distance",
+        "predict_leader_braking",
+        "min_ess",
+        "abort_solves_keep",
+    )
     return [c for c in conditions if any(getattr(c, f) != getattr(MAIN, f) for f in fields)]
 
 

@@ -8,7 +8,8 @@ From a :class:`~mpcbuilder.driving.tasks.Task` and an
   its gap vehicles;
 * the longitudinal primitive: :class:`AdaptiveCruise` when the leader in the ego's lane is
   within ``2 * d_acc`` (with ACC's speed-dependent target gap, ``d_acc + time_gap * v``),
-  else :class:`ConstantSpeed`;
+  else :class:`ConstantSpeed`; the leader at constant speed, or optionally at its
+  measured braking (``predict_leader_braking``);
 * the safety primitive: the nearest vehicles, up to ``n_slots`` (the paper: 6), in fixed
   slots with an activity mask, so the structure does not depend on the traffic.
 
@@ -72,6 +73,12 @@ class HighwayAssigner:
         longer than the reach (a fast ego behind a slow queue, a leader allowed to brake)
         would otherwise be violated at the first step the ACC sees it. Default False
         (the paper's rule, ``2 d_ref``).
+      predict_leader_braking: the ACC predicts its leader at the leader's measured
+        braking, ``a_lead = min(0, a)`` from :attr:`Observation.accelerations` (held until
+        the leader stops, see :class:`AdaptiveCruise`), instead of at constant speed. Only
+        braking is trusted: a measured acceleration held over the horizon would predict a
+        leader farther ahead than it may be. Default False (Table I's constant-speed
+        leader); True needs observations that carry accelerations.
     """
 
     lane_keep: LaneKeep = dataclasses.field(default_factory=LaneKeep)
@@ -81,6 +88,7 @@ class HighwayAssigner:
     vehicles: SurroundingVehicles = dataclasses.field(default_factory=SurroundingVehicles)
     perception_range: float = 60.0
     engage_at_safe_distance: bool = False
+    predict_leader_braking: bool = False
 
     def assign(self, task: Task, obs: Observation) -> Assignment:
         """Select and parameterise the primitives for ``task`` now."""
@@ -109,9 +117,12 @@ class HighwayAssigner:
         if self.engage_at_safe_distance and gap > reach:  # only then can it matter
             safe = float(acc.safety_distance(np.float64(obs.ego[3]), np.float64(leader[2])))
             reach = max(reach, safe + d_ref)
-        if gap <= reach:
-            return dataclasses.replace(acc, x_lead=float(leader[0]), v_lead=float(leader[2]))
-        return self.constant_speed
+        if gap > reach:
+            return self.constant_speed
+        acc = dataclasses.replace(acc, x_lead=float(leader[0]), v_lead=float(leader[2]))
+        if self.predict_leader_braking:
+            acc = dataclasses.replace(acc, a_lead=min(0.0, obs.leader_acceleration(obs.ego_lane)))
+        return acc
 
     def safety(self, obs: Observation) -> SurroundingVehicles:
         n = self.vehicles.n_slots

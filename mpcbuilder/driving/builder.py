@@ -203,8 +203,10 @@ class MPCBuilder:
         keep = Task.keep(lane)
         change = resolve(Command.LANE_LEFT if lane > 0 else Command.LANE_RIGHT, lane, obs.n_lanes)
         scenes = (  # a leader close ahead (ACC) and an empty road (CS)
-            dataclasses.replace(obs, ego=ego, vehicles=np.array([[15.0, y, 20.0, 0.0]])),
-            dataclasses.replace(obs, ego=ego, vehicles=np.zeros((0, 4))),
+            dataclasses.replace(
+                obs, ego=ego, vehicles=np.array([[15.0, y, 20.0, 0.0]]), accelerations=np.zeros(1)
+            ),
+            dataclasses.replace(obs, ego=ego, vehicles=np.zeros((0, 4)), accelerations=np.zeros(0)),
         )
         pairs = [(keep, keep), (keep, change), (change, change), (change, keep)]
         if not self.use_switcher:

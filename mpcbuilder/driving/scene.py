@@ -28,6 +28,9 @@ class Observation:
       lane_centers: y of each lane centre [m], lane 0 first (the leftmost).
       lane_width: lane width [m].
       image: optional bird's-eye-view RGB frame ``(H, W, 3)`` uint8 for a vision planner.
+      accelerations: optional ``(M,)`` longitudinal acceleration of each row of
+        :attr:`vehicles` [m/s^2] (highway-env: the action each car applied in the last
+        frame); None where the source does not measure it.
 
     Raises:
       ValueError: a field has the wrong shape, or a number is NaN or infinite (naming
@@ -40,6 +43,7 @@ class Observation:
     lane_centers: np.ndarray
     lane_width: float = 4.0
     image: np.ndarray | None = None
+    accelerations: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ego = np.asarray(self.ego, dtype=np.float64).reshape(-1)
@@ -49,12 +53,21 @@ class Observation:
         lanes = np.asarray(self.lane_centers, dtype=np.float64).reshape(-1)
         if lanes.size == 0:
             raise ValueError("an observation needs at least one lane")
+        accel = self.accelerations
+        if accel is not None:
+            accel = np.asarray(accel, dtype=np.float64)
+            if accel.shape != (len(veh),):
+                raise ValueError(
+                    f"accelerations must have one entry per vehicle, shape ({len(veh)},), "
+                    f"got {accel.shape}"
+                )
         for name, value in (
             ("time", np.asarray(self.time, dtype=np.float64)),
             ("ego", ego),
             ("vehicles", veh),
             ("lane_centers", lanes),
             ("lane_width", np.asarray(self.lane_width, dtype=np.float64)),
+            ("accelerations", np.zeros(0) if accel is None else accel),
         ):
             if np.isfinite(value).all():
                 continue
@@ -67,6 +80,7 @@ class Observation:
         object.__setattr__(self, "ego", ego)
         object.__setattr__(self, "vehicles", veh)
         object.__setattr__(self, "lane_centers", lanes)
+        object.__setattr__(self, "accelerations", accel)
 
     @property
     def n_lanes(self) -> int:
@@ -94,14 +108,37 @@ class Observation:
             return self.vehicles
         return self.vehicles[self.lane_of(self.vehicles[:, 1]) == lane]
 
+    def _nearest(self, lane: int, ahead: bool) -> int | None:
+        """Row of the nearest vehicle ahead of (or else behind or level with) the ego's
+        centre in ``lane``; the first row on equal ``x``."""
+        rows = np.flatnonzero(self.lane_of(self.vehicles[:, 1]) == lane)
+        x = self.vehicles[rows, 0]
+        rows = rows[x > self.ego[0]] if ahead else rows[x <= self.ego[0]]
+        if len(rows) == 0:
+            return None
+        x = self.vehicles[rows, 0]
+        return int(rows[np.argmin(x) if ahead else np.argmax(x)])
+
     def leader(self, lane: int) -> np.ndarray | None:
         """The nearest vehicle ahead of the ego's centre in ``lane`` (``(x, y, vx, vy)``)."""
-        v = self.vehicles_in_lane(lane)
-        ahead = v[v[:, 0] > self.ego[0]]
-        return None if len(ahead) == 0 else ahead[np.argmin(ahead[:, 0])]
+        i = self._nearest(lane, ahead=True)
+        return None if i is None else self.vehicles[i]
 
     def follower(self, lane: int) -> np.ndarray | None:
         """The nearest vehicle behind (or level with) the ego's centre in ``lane``."""
-        v = self.vehicles_in_lane(lane)
-        behind = v[v[:, 0] <= self.ego[0]]
-        return None if len(behind) == 0 else behind[np.argmax(behind[:, 0])]
+        i = self._nearest(lane, ahead=False)
+        return None if i is None else self.vehicles[i]
+
+    def leader_acceleration(self, lane: int) -> float | None:
+        """The measured acceleration of :meth:`leader` ``(lane)`` [m/s^2] (None: no leader).
+
+        Raises:
+          ValueError: the observation carries no :attr:`accelerations`.
+        """
+        if self.accelerations is None:
+            raise ValueError(
+                "this Observation carries no accelerations: pass Observation("
+                "accelerations=...) (HighwayAdapter.observe does) to predict the leader's"
+            )
+        i = self._nearest(lane, ahead=True)
+        return None if i is None else float(self.accelerations[i])

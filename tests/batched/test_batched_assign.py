@@ -226,6 +226,21 @@ def test_the_acc_reach_of_a_braking_leader_is_the_host_s(cases):
     assert report["seen"]["acc"] > 0 and report["seen"]["cs"] > 0, report["seen"]
 
 
+def test_the_measured_braking_of_the_leader_is_the_host_s(cases):
+    """``predict_leader_braking``: the ACC's ``a_lead`` (``min(0, a)`` of the leader's
+    acceleration in the last frame) in JAX is the host's, on scenes where leaders brake."""
+    measured = highway_assigner(
+        leader_decel=4.0, engage_at_safe_distance=True, predict_leader_braking=True
+    )
+    report = compare(cases, measured, "measured braking", costs=(1, 4))
+    braking = [
+        obs
+        for obs, _, _, task in cases
+        if isinstance(lon := measured.longitudinal(obs), AdaptiveCruise) and lon.a_lead < 0
+    ]
+    assert report["seen"]["acc"] > 0 and len(braking) > 0, report["seen"]
+
+
 @pytest.mark.parametrize(
     "gap, paper_acc, braking_acc", [(70, 1, 1), (100, 0, 1), (139, 0, 1), (141, 0, 0)]
 )

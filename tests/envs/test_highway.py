@@ -230,9 +230,14 @@ def test_observation_is_ground_truth_with_slip_velocity():
         if np.linalg.norm(v.position - ego.position) <= 100.0
     ]
     assert len(obs.vehicles) == len(near) < 40
+    braking = 0
     for v in near:
-        row = obs.vehicles[np.flatnonzero(obs.vehicles[:, 0] == v.position[0])[0]]
+        i = np.flatnonzero(obs.vehicles[:, 0] == v.position[0])[0]
         course = v.heading + np.arctan(0.5 * np.tan(v.action["steering"]))
         np.testing.assert_allclose(
-            row, [*v.position, *(v.speed * np.array([np.cos(course), np.sin(course)]))]
+            obs.vehicles[i], [*v.position, *(v.speed * np.array([np.cos(course), np.sin(course)]))]
         )
+        # the acceleration of the same row is the one the car applied in the last frame
+        assert obs.accelerations[i] == v.action["acceleration"]
+        braking += v.action["acceleration"] < 0
+    assert obs.accelerations.shape == (len(near),) and braking > 0

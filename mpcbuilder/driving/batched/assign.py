@@ -13,7 +13,8 @@ by the host assigner's rules, in JAX:
 
 * lateral: index 1 for a lane change; ``y_ref`` the task lane's centre; the lane
   change's gap slots hold the task lane's leader and follower (``x``, ``vx``, active);
-* longitudinal: index 1 (ACC behind the ego lane's leader, ``x_lead``, ``v_lead = vx``)
+* longitudinal: index 1 (ACC behind the ego lane's leader, ``x_lead``, ``v_lead = vx``,
+  with ``predict_leader_braking`` ``a_lead = min(0, a)``)
   when that leader exists and ``x_lead - x_ego <= 2 (d_acc + time_gap * v_ego)`` (or the
   longer reach of ``engage_at_safe_distance``), else 0 (the constant-speed template as it
   is);
@@ -37,7 +38,7 @@ import jax
 import jax.numpy as jnp
 
 from mpcbuilder._pytree import DTYPE
-from mpcbuilder.driving.batched.neighbours import follower, lane_of, leader
+from mpcbuilder.driving.batched.neighbours import follower, lane_of, leader, leader_index
 from mpcbuilder.driving.batched.observe import Perceived
 from mpcbuilder.driving.batched.tasks import TaskArrays
 from mpcbuilder.driving.batched.templates import Templates
@@ -81,7 +82,8 @@ def lateral(p: Perceived, task: TaskArrays, t: Templates) -> OneOf:
 
 def longitudinal(p: Perceived, t: Templates) -> OneOf:
     """``OneOf((ConstantSpeed, AdaptiveCruise))``, as :meth:`HighwayAssigner.longitudinal`."""
-    row, found = leader(p, lane_of(p.ego[1], p.lane_centers))
+    i, found = leader_index(p, lane_of(p.ego[1], p.lane_centers))
+    row = jnp.where(found, p.vehicles[i], 0.0)
     acc = t.adaptive_cruise
     dtype = p.ego.dtype  # the comparison in the scene's precision (the host's: float64)
     d_ref = jnp.asarray(acc.d_acc, dtype) + jnp.asarray(acc.time_gap, dtype) * p.ego[3]
@@ -90,6 +92,13 @@ def longitudinal(p: Perceived, t: Templates) -> OneOf:
         reach = jnp.maximum(reach, acc.safety_distance(p.ego[3], row[2]).astype(dtype) + d_ref)
     use = found & (row[0] - p.ego[0] <= reach)
     cruise = dataclasses.replace(acc, x_lead=_f32(row[0]), v_lead=_f32(row[2]))
+    if t.predict_leader_braking:
+        if p.accelerations is None:
+            raise ValueError(
+                "predict_leader_braking needs Perceived.accelerations (observe() fills them)"
+            )
+        a_lead = jnp.minimum(0.0, jnp.where(found, p.accelerations[i], 0.0))
+        cruise = dataclasses.replace(cruise, a_lead=_f32(a_lead))
     return OneOf((t.constant_speed, cruise), index=use.astype(jnp.int32), name=LONGITUDINAL)
 
 

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from mpcbuilder.driving.batched.observe import Perceived
 
-__all__ = ["follower", "lane_of", "leader"]
+__all__ = ["follower", "lane_of", "leader", "leader_index"]
 
 Array = Any
 
@@ -49,10 +49,14 @@ def leader(p: Perceived, lane: Array) -> tuple[Array, Array]:
       >>> row.tolist(), bool(found)
       ([15.0, 4.199999809265137, 22.0, 0.0], True)
     """
-    mask = _in_lane(p, lane) & (p.vehicles[:, 0] > p.ego[0])
-    i = jnp.argmin(jnp.where(mask, p.vehicles[:, 0], jnp.inf))
-    found = jnp.any(mask)
+    i, found = leader_index(p, lane)
     return jnp.where(found, p.vehicles[i], 0.0), found
+
+
+def leader_index(p: Perceived, lane: Array) -> tuple[Array, Array]:
+    """Row of :func:`leader` in ``p.vehicles``: ``(i, found)`` (``i`` arbitrary if not)."""
+    mask = _in_lane(p, lane) & (p.vehicles[:, 0] > p.ego[0])
+    return jnp.argmin(jnp.where(mask, p.vehicles[:, 0], jnp.inf)), jnp.any(mask)
 
 
 def follower(p: Perceived, lane: Array) -> tuple[Array, Array]:

@@ -39,19 +39,24 @@ class Perceived:
         :attr:`Observation.vehicles <mpcbuilder.driving.scene.Observation.vehicles>` is.
       valid: ``(M,)`` which rows are perceived vehicles (the host's rows).
       lane_centers: ``(L,)`` lane-centre y [m], lane 0 first.
+      accelerations: ``(M,)`` each row's acceleration in the last frame [m/s^2], as
+        :attr:`Observation.accelerations <mpcbuilder.driving.scene.Observation.accelerations>`;
+        None where not measured.
     """
 
     ego: Array
     vehicles: Array
     valid: Array
     lane_centers: Array
+    accelerations: Array | None = None
 
 
 def observe(scene: Scene, road: Road, perception_range: float | Array = 200.0) -> Perceived:
     """The observation :meth:`HighwayAdapter.observe` builds, from a JAX scene.
 
     ``(vx, vy) = speed * (cos, sin)(heading + beta)`` with ``beta = arctan(tan(steering) /
-    2)`` and the steering each car applied in the last frame, as the adapter computes them.
+    2)`` and the steering each car applied in the last frame, as the adapter computes them;
+    the accelerations are those applied in the last frame too.
 
     Args:
       scene: the traffic scene, the ego in slot 0 (one scene: vmap for a batch).
@@ -77,4 +82,10 @@ def observe(scene: Scene, road: Road, perception_range: float | Array = 200.0) -
     dx, dy = x - ego[0], y - ego[1]
     valid = scene.active[1:] & (jnp.hypot(dx, dy) <= perception_range)
     order = jnp.argsort(jnp.where(valid, jnp.abs(dx), jnp.inf), stable=True)
-    return Perceived(ego=ego, vehicles=rows[order], valid=valid[order], lane_centers=road.lane_y)
+    return Perceived(
+        ego=ego,
+        vehicles=rows[order],
+        valid=valid[order],
+        lane_centers=road.lane_y,
+        accelerations=scene.acceleration[1:][order],
+    )

@@ -46,6 +46,8 @@ class Templates:
       horizon: N (static).
       engage_at_safe_distance: the assigner's ACC reach rule (static; see
         :class:`HighwayAssigner`).
+      predict_leader_braking: the ACC's leader at its measured braking (static; see
+        :class:`HighwayAssigner`).
     """
 
     lane_keep: LaneKeep
@@ -60,6 +62,7 @@ class Templates:
     dt: Array
     horizon: int = static(20)
     engage_at_safe_distance: bool = static(False)
+    predict_leader_braking: bool = static(False)
 
 
 def templates(
@@ -100,4 +103,5 @@ def templates(
         dt=box.dt,
         horizon=box.horizon,
         engage_at_safe_distance=a.engage_at_safe_distance,
+        predict_leader_braking=a.predict_leader_braking,
     )

@@ -288,7 +288,8 @@ class HighwayAdapter:
 
         The ego is ``(x, y, heading, speed)`` (heading not wrapped). Other vehicles within
         ``perception_range`` (crashed ones included: they are obstacles) are ``(x, y, vx,
-        vy)``, nearest first by ``|x - x_ego|``. ``(vx, vy) = speed * (cos, sin)(heading +
+        vy)``, nearest first by ``|x - x_ego|``, with the acceleration each applied in the
+        last simulation frame (``accelerations``). ``(vx, vy) = speed * (cos, sin)(heading +
         beta)`` with ``beta = arctan(tan(steering) / 2)`` and the steering each car applied
         in the last simulation frame: the position derivative of highway-env's kinematics
         (its Kinematics observation leaves ``beta`` out, which understates a lane-changing
@@ -308,13 +309,15 @@ class HighwayAdapter:
             speed = np.array([v.speed for v in others], dtype=np.float64)
             heading = np.array([v.heading for v in others], dtype=np.float64)
             steer = np.array([v.action.get("steering", 0.0) for v in others], np.float64)
+            accel = np.array([v.action.get("acceleration", 0.0) for v in others], np.float64)
             course = heading + np.arctan(0.5 * np.tan(steer))
             rel = pos - ego.position
             keep = np.hypot(rel[:, 0], rel[:, 1]) <= self.config.perception_range
             rows = np.column_stack([pos, speed * np.cos(course), speed * np.sin(course)])[keep]
-            rows = rows[np.argsort(np.abs(rel[keep, 0]), kind="stable")]
+            order = np.argsort(np.abs(rel[keep, 0]), kind="stable")
+            rows, accel = rows[order], accel[keep][order]
         else:
-            rows = np.zeros((0, 4))
+            rows, accel = np.zeros((0, 4)), np.zeros(0)
         lanes = env.road.network.graph["0"]["1"]
         want_image = self.config.image_in_observation if image is None else image
         return Observation(
@@ -324,6 +327,7 @@ class HighwayAdapter:
             lane_centers=np.array([lane.position(0.0, 0.0)[1] for lane in lanes]),
             lane_width=float(lanes[0].width_at(0.0)),
             image=self.render() if want_image else None,
+            accelerations=accel,
         )
 
     def lane_gaps(self, lane: int) -> LaneGaps:

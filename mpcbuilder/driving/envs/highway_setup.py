@@ -68,6 +68,7 @@ def highway_assigner(
     time_gap: float = 1.0,
     leader_decel: float = 0.0,
     engage_at_safe_distance: bool = False,
+    predict_leader_braking: bool = False,
 ) -> HighwayAssigner:
     """The Section V-A assigner with the highway loop's primitive settings.
 
@@ -81,6 +82,8 @@ def highway_assigner(
         (:class:`~mpcbuilder.primitives.AdaptiveCruise`; 0: a constant-speed leader).
       engage_at_safe_distance: the ACC's reach grows with its safety distance
         (:class:`~mpcbuilder.driving.HighwayAssigner`; False: the paper's ``2 d_ref``).
+      predict_leader_braking: the ACC predicts its leader at the leader's measured
+        braking (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
     """
     parts = literal_parts(literal)
     gap = "time_gap" in parts
@@ -96,6 +99,7 @@ def highway_assigner(
             n_slots=n_slots, shape="euclidean" if "euclidean" in parts else "ellipse"
         ),
         engage_at_safe_distance=engage_at_safe_distance,
+        predict_leader_braking=predict_leader_braking,
     )
 
 
