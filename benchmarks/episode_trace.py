@@ -53,6 +53,7 @@ COLUMNS = (
     "abort",
     "abort_lc_excess",
     "abort_keep_excess",
+    "abort_lateral_ok",
     "lead_gap",
     "lead_v",
     "d_safe_constant",
@@ -61,13 +62,20 @@ COLUMNS = (
 
 
 def _abort_columns(check: Any) -> dict[str, Any]:
-    """The abort test's verdict and its two excesses; blank and NaN on steps without one."""
+    """The abort test's verdict, its two excesses and whether the lane change passed
+    without its longitudinal constraints; blank and NaN on steps without one."""
     if check is None:
-        return {"abort": "", "abort_lc_excess": np.nan, "abort_keep_excess": np.nan}
+        return {
+            "abort": "",
+            "abort_lc_excess": np.nan,
+            "abort_keep_excess": np.nan,
+            "abort_lateral_ok": "",
+        }
     return {
         "abort": "taken" if check.aborted else "declined",
         "abort_lc_excess": check.lane_change_excess,
         "abort_keep_excess": check.keep_excess,
+        "abort_lateral_ok": "" if check.lateral_feasible is None else check.lateral_feasible,
     }
 
 

@@ -134,6 +134,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         help="add LVLM-MPCBuilder with --braking-leader and --abort-solved together",
     )
     what.add_argument(
+        "--target-lane-abort",
+        action="store_true",
+        help="add LVLM-MPCBuilder with --measured-braking and --abort-solved, aborting a "
+        "lane change only for the target lane (beyond the paper)",
+    )
+    what.add_argument(
         "--feasibility-menu",
         action="store_true",
         help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
@@ -333,6 +339,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["abort_solved"])
     if args.braking_abort:
         out.append(CONDITIONS["braking_abort"])
+    if args.target_lane_abort:
+        out.append(CONDITIONS["target_lane_abort"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

@@ -101,6 +101,8 @@ class Condition:
       abort_solves_keep: LVLM-MPCBuilder's abort test checks keeping the origin lane with
         a plan of its own (:class:`~mpcbuilder.driving.MPCBuilder`; False: with the lane
         change's inputs).
+      abort_only_for_target_lane: LVLM-MPCBuilder does not abort a lane change that fails
+        only on its longitudinal constraints (:class:`~mpcbuilder.driving.MPCBuilder`).
     """
 
     name: str
@@ -118,6 +120,7 @@ class Condition:
     predict_leader_braking: bool = False
     min_ess: float = 0.0
     abort_solves_keep: bool = False
+    abort_only_for_target_lane: bool = False
 
 
 #: The paper's main setting (Table II).
@@ -216,6 +219,21 @@ BRAKING_ABORT = Condition(
     abort_solves_keep=True,
 )
 
+#: Beyond the paper: measured_braking and abort_solved, and a lane change that fails its
+#: check only on what keeping the lane shares (the ego lane's leader) goes on instead of
+#: being aborted: braking_abort's collisions at scale followed aborts behind braking leaders.
+TARGET_LANE_ABORT = Condition(
+    "target_lane_abort",
+    "measured_braking and abort_solved, LVLM-MPCBuilder aborting a lane change only for "
+    "the target lane (beyond the paper)",
+    methods=("mpcbuilder",),
+    leader_decel=4.0,
+    engage_at_safe_distance=True,
+    predict_leader_braking=True,
+    abort_solves_keep=True,
+    abort_only_for_target_lane=True,
+)
+
 CONDITIONS: dict[str, Condition] = {
     c.name: c
     for c in (
@@ -231,6 +249,7 @@ CONDITIONS: dict[str, Condition] = {
         ESS_FLOOR,
         ABORT_SOLVED,
         BRAKING_ABORT,
+        TARGET_LANE_ABORT,
     )
 }
 

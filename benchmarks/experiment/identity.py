@@ -90,6 +90,8 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         out["lesser_evil"] = bool(condition.lesser_evil)
         if condition.abort_solves_keep:  # only when on, like the options below
             out["abort_solves_keep"] = True
+        if condition.abort_only_for_target_lane:
+            out["abort_only_for_target_lane"] = True
     # Only when set: the keys of the rows run before these options stay as they were.
     if condition.leader_decel:
         out["leader_decel"] = float(condition.leader_decel)

@@ -1,7 +1,7 @@
 """The controller's options against the main condition, episode by episode: what an
 option of the ACC, of MPPI or of the abort test (``braking_leader``, ``measured_braking``,
-``ess_floor``, ``abort_solved``, ``braking_abort``) changes on the same seeds, the same
-scenes and the same planner.
+``ess_floor``, ``abort_solved``, ``braking_abort``, ``target_lane_abort``) changes on the
+same seeds, the same scenes and the same planner.
 
 A paired view, because two conditions on the same seeds share their traffic: an
 episode's collision either stays, goes or appears, and the difference of the travel
@@ -28,6 +28,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         "predict_leader_braking",
         "min_ess",
         "abort_solves_keep",
+        "abort_only_for_target_lane",
     )
     return [c for c in conditions if any(getattr(c, f) != getattr(MAIN, f) for f in fields)]
 

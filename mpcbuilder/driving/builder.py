@@ -26,6 +26,8 @@ from mpcbuilder.driving.step_report import LANE_REACHED, AbortCheck, BuilderStat
 from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.feasibility import check_feasibility
 from mpcbuilder.jit_cache import StructureCache
+from mpcbuilder.ocp import OCP
+from mpcbuilder.primitives import SurroundingVehicles
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
 from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
@@ -75,6 +77,13 @@ class MPCBuilder:
         the lane change's inputs, which steer into the other lane and so fail "keep" by
         as much as they fail the lane change (``docs/design/closed_loop.md``). It costs
         one more solve on the steps where a lane change being executed is infeasible.
+      abort_only_for_target_lane: with ``lesser_evil``, a lane change that fails its
+        check only on what keeping the origin lane shares (the longitudinal primitive and
+        the vehicles in the origin lane: a leader braking ahead, which leaving the lane
+        escapes) is not aborted. The abort test first checks the lane change, with the
+        same inputs, on its lateral primitive and the vehicles outside the origin lane
+        alone. The abort is for the target lane: a car closing in it, a gap that shut.
+        Default False.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -101,13 +110,19 @@ class MPCBuilder:
         iocp_guard: float | None = None,
         lesser_evil: bool = False,
         abort_solves_keep: bool = False,
+        abort_only_for_target_lane: bool = False,
     ):
-        if abort_solves_keep and not (lesser_evil and use_switcher):
-            raise ValueError(
-                "abort_solves_keep changes the lesser-evil abort test: it needs "
-                "lesser_evil=True and use_switcher=True"
-            )
+        for name, on in (
+            ("abort_solves_keep", abort_solves_keep),
+            ("abort_only_for_target_lane", abort_only_for_target_lane),
+        ):
+            if on and not (lesser_evil and use_switcher):
+                raise ValueError(
+                    f"{name} changes the lesser-evil abort test: it needs "
+                    "lesser_evil=True and use_switcher=True"
+                )
         self.abort_solves_keep = bool(abort_solves_keep)
+        self.abort_only_for_target_lane = bool(abort_only_for_target_lane)
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
             raise ValueError(
@@ -217,6 +232,9 @@ class MPCBuilder:
             x0 = _ego_state(scene)
             for prev, target in pairs:
                 self.switcher.step(ocps[prev], ocps[target], state, x0)
+            if self.abort_only_for_target_lane:  # the abort test's target-lane check
+                alone = self._target_lane_ocp(change, scene)
+                check_feasibility(alone, x0, state.solver.nominal, state.solver.u_prev)
         return self.compilations - before
 
     # ----- the feasibility menu (beyond the paper, opt-in) -------------------------------
@@ -405,19 +423,37 @@ class MPCBuilder:
         change's inputs or, with ``abort_solves_keep``, with a plan solved for keeping
         the lane. (The switch into a lane change is taken when it is no worse than
         keeping the lane, and the abort only when going back is strictly better, so the
-        two never alternate.) None without ``lesser_evil``: the abort is unconditional."""
+        two never alternate; with ``abort_only_for_target_lane`` a lane change that fails
+        only on what keeping the lane shares goes on.) None without ``lesser_evil``: the
+        abort is unconditional."""
         if not self.switcher.lesser_evil:
             return None
         keep = self.composer(self.assigner.assign(Task.keep(self._task.origin), obs))
         solver = before.solver
         inputs = solver.nominal
+        lateral_ok = None
+        if self.abort_only_for_target_lane:
+            alone = self._target_lane_ocp(self._task, obs)
+            lateral_ok = bool(check_feasibility(alone, x0, inputs, solver.u_prev).feasible)
         if self.abort_solves_keep:
             result, _ = self.solver.step(keep, solver, x0)
             inputs = as_previous_inputs(result.nominal)
         back = check_feasibility(keep, x0, inputs, solver.u_prev)
         lane_change, keep_excess = float(res.feasibility.excess), float(back.excess)
         worse = not bool(back.feasible) and keep_excess >= lane_change
-        return AbortCheck(lane_change, keep_excess, not worse)
+        return AbortCheck(lane_change, keep_excess, not (worse or bool(lateral_ok)), lateral_ok)
+
+    def _target_lane_ocp(self, task: Task, obs: Observation) -> OCP:
+        """The lane change ``task`` on what keeping its origin lane does not share: its
+        lateral primitive and the surrounding vehicles outside the origin lane."""
+        a = self.assigner.assign(task, obs)
+        safety = tuple(
+            dataclasses.replace(p, active=p.active & (obs.lane_of(p.y) != task.origin))
+            if isinstance(p, SurroundingVehicles)
+            else p
+            for p in a.safety
+        )
+        return self.composer.of(a.lateral, *safety)
 
     def _abort(self, violation: Violation | None) -> None:
         """The lane change being executed turned infeasible (a car closing in the target

@@ -29,5 +29,9 @@ class Composer:
     u_max: tuple[float, ...] | None = None
 
     def __call__(self, assignment: Assignment) -> OCP:
-        model = compose(self.ego, *assignment.primitives())
+        return self.of(*assignment.primitives())
+
+    def of(self, *primitives: Primitive) -> OCP:
+        """``(U, ego ⊕ primitives...)`` with this composer's bounds, ``dt`` and horizon."""
+        model = compose(self.ego, *primitives)
         return OCP(model, u_min=self.u_min, u_max=self.u_max, dt=self.dt, horizon=self.horizon)

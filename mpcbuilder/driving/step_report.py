@@ -25,12 +25,17 @@ class AbortCheck:
         of its own solve).
       keep_excess: keeping the origin lane's excess, checked with the lane change's
         inputs or, with ``abort_solves_keep``, with a plan solved for keeping the lane.
-      aborted: whether the builder went back (keeping the lane strictly better).
+      aborted: whether the builder went back (keeping the lane strictly better and,
+        with ``abort_only_for_target_lane``, the lane change failing on the target lane).
+      lateral_feasible: with ``abort_only_for_target_lane``, whether the lane change
+        passed the same check on what keeping the origin lane does not share (its lateral
+        primitive and the vehicles outside the origin lane); None when not checked.
     """
 
     lane_change_excess: float
     keep_excess: float
     aborted: bool
+    lateral_feasible: bool | None = None
 
 
 @dataclasses.dataclass(frozen=True)

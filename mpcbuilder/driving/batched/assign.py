@@ -48,7 +48,16 @@ from mpcbuilder.primitive import compose
 from mpcbuilder.primitives import SurroundingVehicles
 from mpcbuilder.solvers.batch import Stacked
 
-__all__ = ["LATERAL", "LONGITUDINAL", "assign", "assign_batch", "lateral", "longitudinal", "safety"]
+__all__ = [
+    "LATERAL",
+    "LONGITUDINAL",
+    "assign",
+    "assign_batch",
+    "assign_target_lane",
+    "lateral",
+    "longitudinal",
+    "safety",
+]
 
 Array = Any
 
@@ -145,6 +154,19 @@ def assign(p: Perceived, task: TaskArrays, t: Templates) -> OCP:
       (0, 1, 30.0)
     """
     model = compose(t.ego, lateral(p, task, t), longitudinal(p, t), safety(p, t))
+    return OCP(model, u_min=t.u_min, u_max=t.u_max, dt=t.dt, horizon=t.horizon)
+
+
+def assign_target_lane(p: Perceived, task: TaskArrays, origin: Array, t: Templates) -> OCP:
+    """:func:`assign` on what keeping the ``origin`` lane does not share: ``ego ⊕ lateral
+    ⊕ safety`` with the slots of the vehicles in the origin lane masked, no longitudinal.
+
+    The abort test of ``abort_only_for_target_lane`` checks a lane change on it (the host's
+    ``MPCBuilder._target_lane_ocp``).
+    """
+    pv = safety(p, t)
+    pv = dataclasses.replace(pv, active=pv.active & (lane_of(pv.y, p.lane_centers) != origin))
+    model = compose(t.ego, lateral(p, task, t), pv)
     return OCP(model, u_min=t.u_min, u_max=t.u_max, dt=t.dt, horizon=t.horizon)
 
 

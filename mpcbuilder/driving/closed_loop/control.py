@@ -31,7 +31,14 @@ import jax
 import jax.numpy as jnp
 
 from mpcbuilder._pytree import pytree_dataclass, static
-from mpcbuilder.driving.batched import Perceived, TaskArrays, Templates, assign, templates
+from mpcbuilder.driving.batched import (
+    Perceived,
+    TaskArrays,
+    Templates,
+    assign,
+    assign_target_lane,
+    templates,
+)
 from mpcbuilder.driving.closed_loop.tasks import BuilderTasks, Outcome, TaskCode
 from mpcbuilder.feasibility import check_feasibility
 from mpcbuilder.solvers.mppi import MPPIState, mppi_step
@@ -61,8 +68,8 @@ class Controller:
       rho: the switcher's iOCP weights as its compiled step takes them (the pair, or a
         mapping with the options).
       n_max: the iOCP step limit.
-      use_switcher, lesser_evil, include_target_cost, abort_solves_keep: the builder's
-        settings (static).
+      use_switcher, lesser_evil, include_target_cost, abort_solves_keep,
+        abort_only_for_target_lane: the builder's settings (static).
     """
 
     templates: Templates
@@ -73,6 +80,7 @@ class Controller:
     lesser_evil: bool = static(False)
     include_target_cost: bool = static(False)
     abort_solves_keep: bool = static(False)
+    abort_only_for_target_lane: bool = static(False)
 
 
 def controller(builder: Any) -> Controller:
@@ -98,6 +106,7 @@ def controller(builder: Any) -> Controller:
         lesser_evil=switcher.lesser_evil,
         include_target_cost=switcher.include_target_cost,
         abort_solves_keep=builder.abort_solves_keep,
+        abort_only_for_target_lane=builder.abort_only_for_target_lane,
     )
 
 
@@ -171,12 +180,17 @@ def _ocps(c: Controller, p: Perceived, tasks: BuilderTasks) -> tuple[dict, Any, 
 def _outcome(c, p, tasks, state, x0, mode, feas) -> Outcome:
     """The switcher's outcome; with ``lesser_evil`` (and not ``abort_solves_keep``, whose
     plan :func:`_keep_solved` checks), the abort test's "keep the origin lane" checked with
-    the lane change's inputs."""
+    the lane change's inputs; with ``abort_only_for_target_lane``, the lane change checked
+    on what keeping the origin lane does not share, with the same inputs."""
     back_ok, back_excess = jnp.ones((), bool), jnp.zeros((), jnp.float32)
+    lateral_ok = jnp.zeros((), bool)
     if c.use_switcher and c.lesser_evil and not c.abort_solves_keep:
         back = check_feasibility(_keep_origin(c, p, tasks), x0, state.nominal, state.u_prev)
         back_ok, back_excess = back.feasible, back.excess
-    return Outcome(mode, feas.feasible, feas.excess, back_ok, back_excess)
+    if c.use_switcher and c.lesser_evil and c.abort_only_for_target_lane:
+        alone = assign_target_lane(p, _task(tasks.task), tasks.task.origin, c.templates)
+        lateral_ok = check_feasibility(alone, x0, state.nominal, state.u_prev).feasible
+    return Outcome(mode, feas.feasible, feas.excess, back_ok, back_excess, lateral_ok)
 
 
 def _keep_origin(c: Controller, p: Perceived, tasks: BuilderTasks) -> Any:

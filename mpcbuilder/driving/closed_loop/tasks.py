@@ -175,6 +175,9 @@ class Outcome(NamedTuple):
     excess: Array  # its Feasibility.excess
     back_feasible: Array  # keeping the origin lane passed the same check (abort test)
     back_excess: Array
+    # the lane change passed on what keeping its origin lane does not share (its lateral
+    # primitive, the vehicles outside the origin lane: abort_only_for_target_lane)
+    lateral_feasible: Array = False
 
 
 def advance(
@@ -231,7 +234,9 @@ def advance(
     )
     failing = ~out.feasible & ~switching & executing
     if lesser_evil and use_switcher:
-        worse = ~out.back_feasible & (out.back_excess >= out.excess)
+        # declined: going back is no better, or the lane change fails only on what keeping
+        # the lane shares (abort_only_for_target_lane; False otherwise)
+        worse = (~out.back_feasible & (out.back_excess >= out.excess)) | out.lateral_feasible
     else:
         worse = jnp.zeros((), bool)
     stats = _count(stats, "abort_declined", failing & worse)

@@ -117,6 +117,7 @@ def highway_builder(
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
     abort_solves_keep: bool = False,
+    abort_only_for_target_lane: bool = False,
     n_slots: int = 6,
     min_ess: float = 0.0,
     **assigner_options: float,
@@ -143,6 +144,8 @@ def highway_builder(
         (``docs/design/iocp.md``).
       abort_solves_keep: the abort test checks keeping the origin lane with a plan of its
         own (see :class:`MPCBuilder`); False checks it with the lane change's inputs.
+      abort_only_for_target_lane: a lane change failing only on its longitudinal
+        constraints is not aborted (see :class:`MPCBuilder`).
       n_slots: surrounding-vehicle slots.
       min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
         see :class:`~mpcbuilder.solvers.MPPI`).
@@ -173,5 +176,6 @@ def highway_builder(
         iocp_guard=iocp_guard,
         lesser_evil=lesser_evil,
         abort_solves_keep=abort_solves_keep,
+        abort_only_for_target_lane=abort_only_for_target_lane,
         use_switcher=use_switcher,
     )
