@@ -46,6 +46,21 @@ if "MPCBUILDER_COMPILE_CACHE" not in os.environ:
     os.environ["MPCBUILDER_COMPILE_CACHE"] = _CACHE
     atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
+# This process's own persistent compile cache, fresh each session (so nothing carries over
+# between runs) and apart from the one above (which subprocesses inherit). Why: many tests
+# build their own builder or jit (share_cache=False, to count their own compilations) and
+# so compile programs another test already compiled; with the cache they load those from
+# disk instead. What the tests count are traces (StructureCache.compilations, trace
+# counters), which the cache does not change, and a loaded program is the same executable.
+# Only programs that took 0.5 s or more to compile are written: the many small ones are
+# cheaper to recompile than to write. JAX opens its cache at the first compilation, so this
+# must run before any test compiles.
+_SESSION_CACHE = tempfile.mkdtemp(prefix="mpcbuilder-test-session-cache-")
+atexit.register(shutil.rmtree, _SESSION_CACHE, ignore_errors=True)
+jax.config.update("jax_compilation_cache_dir", _SESSION_CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
 
 @pytree_dataclass
 class Odometer(Primitive):
