@@ -16,22 +16,20 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from mpcbuilder.driving.abort_test import AbortTest
 from mpcbuilder.driving.assigner import Assigner, HighwayAssigner
 from mpcbuilder.driving.commands import MPC_COMMANDS, Command
 from mpcbuilder.driving.composer import Composer
 from mpcbuilder.driving.feedback import Feedback, SwitchStatus
 from mpcbuilder.driving.menu import MenuEntry, Verdict, check_all
 from mpcbuilder.driving.scene import Observation
-from mpcbuilder.driving.step_report import LANE_REACHED, AbortCheck, BuilderStats, StepReport
+from mpcbuilder.driving.step_report import LANE_REACHED, BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.feasibility import check_feasibility
 from mpcbuilder.jit_cache import StructureCache
-from mpcbuilder.ocp import OCP
-from mpcbuilder.primitives import SurroundingVehicles
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
 from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
-from mpcbuilder.trajectory import as_previous_inputs
 
 
 def _ego_xy(states: dict[str, Any]) -> Any:
@@ -72,17 +70,12 @@ class MPCBuilder:
         lane change that turns infeasible is aborted only when keeping the origin lane is
         feasible or less infeasible than going on.
       abort_solves_keep: with ``lesser_evil``, that abort test checks "keep the origin
-        lane" with a plan of its own: one solve of that OCP from the same solver state
-        (the same noise as the step's own solve; its state is then discarded), instead of
-        the lane change's inputs, which steer into the other lane and so fail "keep" by
-        as much as they fail the lane change (``docs/design/closed_loop.md``). It costs
-        one more solve on the steps where a lane change being executed is infeasible.
+        lane" with a plan of its own (one more solve on the steps where a lane change
+        being executed is infeasible), not with the lane change's inputs
+        (:class:`~mpcbuilder.driving.abort_test.AbortTest`, ``docs/design/closed_loop.md``).
       abort_only_for_target_lane: with ``lesser_evil``, a lane change that fails its
-        check only on what keeping the origin lane shares (the longitudinal primitive and
-        the vehicles in the origin lane: a leader braking ahead, which leaving the lane
-        escapes) is not aborted. The abort test first checks the lane change, with the
-        same inputs, on its lateral primitive and the vehicles outside the origin lane
-        alone. The abort is for the target lane: a car closing in it, a gap that shut.
+        check only on what keeping the origin lane shares (a leader braking ahead, which
+        leaving the lane escapes) is not aborted (:class:`~.abort_test.AbortTest`).
         Default False.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
@@ -131,6 +124,13 @@ class MPCBuilder:
             )
         self.assigner = assigner if assigner is not None else HighwayAssigner()
         self.composer = composer if composer is not None else Composer()
+        self._abort_test = AbortTest(
+            self.assigner,
+            self.composer,
+            self.solver,
+            solves_keep=self.abort_solves_keep,
+            only_for_target_lane=self.abort_only_for_target_lane,
+        )
         self.use_switcher = use_switcher
         self.switcher = Switcher(
             self.solver,
@@ -233,7 +233,7 @@ class MPCBuilder:
             for prev, target in pairs:
                 self.switcher.step(ocps[prev], ocps[target], state, x0)
             if self.abort_only_for_target_lane:  # the abort test's target-lane check
-                alone = self._target_lane_ocp(change, scene)
+                alone = self._abort_test.target_lane_ocp(change, scene)
                 check_feasibility(alone, x0, state.solver.nominal, state.solver.u_prev)
         return self.compilations - before
 
@@ -351,7 +351,9 @@ class MPCBuilder:
         status = self._advance(res)
         abort_check = None
         if not res.feasible and not switching and self._executing_lane_change(obs):
-            abort_check = self._abort_check(res, obs, x0, before)
+            # with lesser_evil, the abort test (AbortTest); without, the abort is unconditional
+            if self.switcher.lesser_evil:
+                abort_check = self._abort_test.check(self._task, res, obs, x0, before.solver)
             if abort_check is not None and not abort_check.aborted:
                 self.stats.abort_declined += 1
             else:
@@ -414,46 +416,6 @@ class MPCBuilder:
             and self._target == task
             and obs.ego_lane == task.origin
         )
-
-    def _abort_check(
-        self, res: SwitchResult, obs: Observation, x0: dict, before: SwitcherState
-    ) -> AbortCheck | None:
-        """With ``lesser_evil``, the abort test: go back only when keeping the origin lane
-        fails the check by strictly less than the lane change does, checked with the lane
-        change's inputs or, with ``abort_solves_keep``, with a plan solved for keeping
-        the lane. (The switch into a lane change is taken when it is no worse than
-        keeping the lane, and the abort only when going back is strictly better, so the
-        two never alternate; with ``abort_only_for_target_lane`` a lane change that fails
-        only on what keeping the lane shares goes on.) None without ``lesser_evil``: the
-        abort is unconditional."""
-        if not self.switcher.lesser_evil:
-            return None
-        keep = self.composer(self.assigner.assign(Task.keep(self._task.origin), obs))
-        solver = before.solver
-        inputs = solver.nominal
-        lateral_ok = None
-        if self.abort_only_for_target_lane:
-            alone = self._target_lane_ocp(self._task, obs)
-            lateral_ok = bool(check_feasibility(alone, x0, inputs, solver.u_prev).feasible)
-        if self.abort_solves_keep:
-            result, _ = self.solver.step(keep, solver, x0)
-            inputs = as_previous_inputs(result.nominal)
-        back = check_feasibility(keep, x0, inputs, solver.u_prev)
-        lane_change, keep_excess = float(res.feasibility.excess), float(back.excess)
-        worse = not bool(back.feasible) and keep_excess >= lane_change
-        return AbortCheck(lane_change, keep_excess, not (worse or bool(lateral_ok)), lateral_ok)
-
-    def _target_lane_ocp(self, task: Task, obs: Observation) -> OCP:
-        """The lane change ``task`` on what keeping its origin lane does not share: its
-        lateral primitive and the surrounding vehicles outside the origin lane."""
-        a = self.assigner.assign(task, obs)
-        safety = tuple(
-            dataclasses.replace(p, active=p.active & (obs.lane_of(p.y) != task.origin))
-            if isinstance(p, SurroundingVehicles)
-            else p
-            for p in a.safety
-        )
-        return self.composer.of(a.lateral, *safety)
 
     def _abort(self, violation: Violation | None) -> None:
         """The lane change being executed turned infeasible (a car closing in the target

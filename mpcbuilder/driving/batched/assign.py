@@ -162,7 +162,7 @@ def assign_target_lane(p: Perceived, task: TaskArrays, origin: Array, t: Templat
     ⊕ safety`` with the slots of the vehicles in the origin lane masked, no longitudinal.
 
     The abort test of ``abort_only_for_target_lane`` checks a lane change on it (the host's
-    ``MPCBuilder._target_lane_ocp``).
+    ``AbortTest.target_lane_ocp``).
     """
     pv = safety(p, t)
     pv = dataclasses.replace(pv, active=pv.active & (lane_of(pv.y, p.lane_centers) != origin))

@@ -199,7 +199,7 @@ def _keep_origin(c: Controller, p: Perceived, tasks: BuilderTasks) -> Any:
 
 def _keep_solved(c: Controller, p: Perceived, tasks: BuilderTasks, state: MPPIState):
     """``abort_solves_keep``'s test: keeping the origin lane, solved once from ``state``
-    (the step's own noise) and checked with that plan (the host's ``MPCBuilder._abort_check``)."""
+    (the step's own noise) and checked with that plan (the host's ``AbortTest.check``)."""
     x0, keep = _x0(p), _keep_origin(c, p, tasks)
     result, _ = mppi_step(c.params, keep, state, x0)
     back = check_feasibility(keep, x0, as_previous_inputs(result.nominal), state.u_prev)
