@@ -97,6 +97,20 @@ def test_a_new_measured_braking_does_not_recompile():
     assert got == [-1.0, -4.5, 0.0] and len(traces) == 1
 
 
+def test_the_braking_ess_condition_reaches_both_mpc_methods():
+    from benchmarks import paper_table
+    from benchmarks.experiment.conditions import CONDITIONS, episode_specs
+    from benchmarks.experiment.factories import make_builder
+
+    for s in episode_specs([CONDITIONS["braking_ess"]], [100]):
+        assert s.builder["min_ess"] == 0.05 and s.builder["leader_decel"] == 4.0
+        b = make_builder(s)
+        assert float(b.solver.params.min_ess) == pytest.approx(0.05) and b.solver.params.ess_floor
+        assert b.assigner.engage_at_safe_distance and not b.assigner.predict_leader_braking
+    args = paper_table.parse_args(["--braking-ess"])
+    assert [c.name for c in paper_table.conditions_for(args)] == ["main", "braking_ess"]
+
+
 def test_the_measured_braking_condition_reaches_both_mpc_methods():
     from benchmarks import paper_table
     from benchmarks.experiment.conditions import CONDITIONS, episode_specs

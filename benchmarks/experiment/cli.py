@@ -123,6 +123,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "(beyond the paper)",
     )
     what.add_argument(
+        "--braking-ess",
+        action="store_true",
+        help="add both MPC methods with --braking-leader and MPPI's effective-sample-size "
+        "floor at 5%% of K (beyond the paper)",
+    )
+    what.add_argument(
         "--abort-solved",
         action="store_true",
         help="add LVLM-MPCBuilder with an abort test that solves for keeping the origin "
@@ -335,6 +341,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["measured_braking"])
     if args.ess_floor:
         out.append(CONDITIONS["ess_floor"])
+    if args.braking_ess:
+        out.append(CONDITIONS["braking_ess"])
     if args.abort_solved:
         out.append(CONDITIONS["abort_solved"])
     if args.braking_abort:

@@ -200,6 +200,20 @@ ESS_FLOOR = Condition(
     min_ess=0.01,
 )
 
+#: Beyond the paper: braking_leader, and MPPI's ESS floor at 5 % of K: in the episodes that
+#: braking_leader's relatives lose, the ego is held in the iOCP with no feasible sample and
+#: MPPI's weights on one sample (ESS 1), whose noise is the input applied
+#: (docs/design/closed_loop.md).
+BRAKING_ESS = Condition(
+    "braking_ess",
+    "braking_leader, and MPPI keeps an effective sample size of at least 5 % of K "
+    "(beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    leader_decel=4.0,
+    engage_at_safe_distance=True,
+    min_ess=0.05,
+)
+
 #: Beyond the paper: the abort test of a lane change that turned infeasible checks keeping
 #: the origin lane with a plan solved for it, not with the lane change's own inputs (which
 #: fail it as much: the declined aborts found at scale, docs/design/closed_loop.md).
@@ -247,6 +261,7 @@ CONDITIONS: dict[str, Condition] = {
         BRAKING_LEADER,
         MEASURED_BRAKING,
         ESS_FLOOR,
+        BRAKING_ESS,
         ABORT_SOLVED,
         BRAKING_ABORT,
         TARGET_LANE_ABORT,
