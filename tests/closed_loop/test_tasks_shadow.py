@@ -128,11 +128,13 @@ def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = Tru
 def test_rules_follow_the_host_builder_step_by_step():
     totals: dict = {}
     modes: set = set()
-    # seed 105 at recklessness 1, first steps of each: the lesser-evil rule (110), a
-    # declined abort (111), a completion (126), a rejected (433) and an assisted (511) lane
-    # change, an IDLE mid-manoeuvre (541)
-    for seed, recklessness in ((105, 1.0),):
-        out = _shadow(seed, recklessness, 560)
+    # Two short episodes at recklessness 1 between them go through every rule (the first
+    # step of each in brackets): seed 173 the lesser-evil rule (0), a declined abort (1), a
+    # completion (11) and a rejected lane change (148); seed 154 an assisted lane change
+    # (61) and an IDLE mid-manoeuvre (91). 280 steps in all, where the one episode that had
+    # them all (seed 105) took 560 (its last, the IDLE mid-manoeuvre, at 541).
+    for seed, recklessness, steps in ((173, 1.0, 170), (154, 1.0, 110)):
+        out = _shadow(seed, recklessness, steps)
         for name, value in out["stats"].items():
             totals[name] = totals.get(name, 0) + value
         modes |= out["modes"]
@@ -144,5 +146,8 @@ def test_rules_follow_the_host_builder_step_by_step():
 
 
 def test_direct_mode_rules_follow_the_host_builder():
-    out = _shadow(103, 1.0, 250, use_switcher=False)
-    assert out["stats"]["accepted_directly"] > 0, out["stats"]
+    # seed 152: two lane changes accepted directly (steps 0 and 30), a completion (11) and
+    # an IDLE mid-manoeuvre (60) in 80 steps (seed 103 took 250 for one change)
+    out = _shadow(152, 1.0, 80, use_switcher=False)
+    for name in ("accepted_directly", "completed", "idle_in_lane_change"):
+        assert out["stats"][name] > 0, out["stats"]
