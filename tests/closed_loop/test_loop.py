@@ -152,13 +152,18 @@ def _switching_batch():
 
 def test_the_gather_schedule_is_the_select_schedule():
     ctrl, p, tasks, states = _switching_batch()
-    u_sel, out_sel, new_sel = jax.jit(jax.vmap(lambda p, t, s: solve(ctrl, p, t, s)))(
-        p, tasks, states
-    )
+    chunks = (1, 4)  # two chunks of one; one padded chunk
+
+    # One program for the three schedules: one compilation (~25 s on 2 cores) instead of
+    # three (~36 s); each is still its own computation on the same inputs.
+    @jax.jit
+    def schedules(p, t, s):
+        select = jax.vmap(lambda p, t, s: solve(ctrl, p, t, s))(p, t, s)
+        return select, [solve_batch(ctrl, p, t, s, chunk) for chunk in chunks]
+
+    (u_sel, out_sel, new_sel), gathered = schedules(p, tasks, states)
     assert np.asarray(out_sel.mode).tolist() == [Mode.IOCP, Mode.IOCP, Mode.PREV, Mode.TARGET]
-    for chunk in (1, 4):  # two chunks of one; one padded chunk
-        gather = jax.jit(lambda p, t, s, chunk=chunk: solve_batch(ctrl, p, t, s, chunk))
-        u, out, new = gather(p, tasks, states)
+    for u, out, new in gathered:
         assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
         np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
         np.testing.assert_allclose(np.asarray(new.nominal), np.asarray(new_sel.nominal), atol=1e-5)
