@@ -52,3 +52,18 @@ class SceneSim:
         dx = np.abs(self.vehicles[:, 0] - self.ego[0]) - 5.0
         close = dy < 2.0
         return float(dx[close].min()) if close.any() else np.inf
+
+
+def perceived(obs: Observation):
+    """The in-graph loop's :class:`~mpcbuilder.driving.batched.Perceived` of ``obs`` (every
+    row perceived, float32), for tests that give the host's scene to the program."""
+    import jax.numpy as jnp
+
+    from mpcbuilder.driving.batched import Perceived
+
+    return Perceived(
+        jnp.asarray(obs.ego, jnp.float32),
+        jnp.asarray(obs.vehicles, jnp.float32),
+        jnp.ones((len(obs.vehicles),), bool),
+        jnp.asarray(obs.lane_centers, jnp.float32),
+    )

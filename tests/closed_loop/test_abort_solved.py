@@ -15,7 +15,7 @@ from mpcbuilder.driving.closed_loop import controller
 from mpcbuilder.driving.closed_loop.control import initial_solver_state, solve, solve_batch
 from mpcbuilder.driving.closed_loop.tasks import STAT_NAMES, TaskCode, advance, initial_tasks
 from mpcbuilder.driving.envs.highway_setup import highway_builder
-from tests.scene_sim import LANES, SceneSim
+from tests.scene_sim import LANES, SceneSim, perceived
 
 K = 256
 EGO = [0.0, 4.0, 0.0, 25.0]
@@ -89,12 +89,7 @@ def test_the_host_and_the_graph_take_the_same_abort_decision():
     assert obs.ego_lane == 1 and rep.violation is not None  # the abort test was read
 
     ctrl = controller(builder)
-    p = Perceived(
-        jnp.asarray(obs.ego, jnp.float32),
-        jnp.asarray(obs.vehicles, jnp.float32),
-        jnp.ones((len(obs.vehicles),), bool),
-        jnp.asarray(LANES, jnp.float32),
-    )
+    p = perceived(obs)
     tasks = initial_tasks(jnp.int32(1))._replace(task=_lane_change(0), target=_lane_change(0))
     u_graph, outcome, _ = jax.jit(lambda p, t, s: solve(ctrl, p, t, s))(p, tasks, state)
     new, _ = advance(

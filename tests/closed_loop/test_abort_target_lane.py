@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 
 from mpcbuilder.driving import Command, MPCBuilder, SwitchStatus, Task
-from mpcbuilder.driving.batched import Perceived
 from mpcbuilder.driving.closed_loop import controller
 from mpcbuilder.driving.closed_loop.control import solve
 from mpcbuilder.driving.closed_loop.tasks import STAT_NAMES, TaskCode, advance, initial_tasks
 from mpcbuilder.driving.envs.highway_setup import highway_builder
-from tests.scene_sim import LANES, SceneSim
+from tests.scene_sim import SceneSim, perceived
 
 K = 256
 EGO = [0.0, 4.0, 0.0, 25.0]
@@ -80,12 +79,7 @@ def test_a_car_alongside_in_the_target_lane_still_aborts():
 
 def _graph_step(builder: MPCBuilder, obs, state):
     ctrl = controller(builder)
-    p = Perceived(
-        jnp.asarray(obs.ego, jnp.float32),
-        jnp.asarray(obs.vehicles, jnp.float32),
-        jnp.ones((len(obs.vehicles),), bool),
-        jnp.asarray(LANES, jnp.float32),
-    )
+    p = perceived(obs)
     change = TaskCode(jnp.int32(1), jnp.int32(0), jnp.int32(1))
     tasks = initial_tasks(jnp.int32(1))._replace(task=change, target=change)
     _, outcome, _ = SOLVE(ctrl, p, tasks, state)
