@@ -1,4 +1,8 @@
-"""MPC Builder in the real highway-env: short, seeded, CI-sized closed loops."""
+"""MPC Builder in the real highway-env: short, seeded, CI-sized closed loops.
+
+K = 256 MPPI samples, as the other highway loops of the suite (``closed_loop/``,
+``planner/``): the builder's compiled steps are shared with them (one structure compiles
+once per process), where K = 512 compiled a set of its own (~45 s on 2 cores)."""
 
 from __future__ import annotations
 
@@ -34,7 +38,7 @@ class FixedPlanner:
 
 @pytest.fixture(scope="module")
 def builder():
-    return highway_builder(num_samples=512)
+    return highway_builder(num_samples=256)
 
 
 def _clear_around(adapter, lane: int, radius: float) -> None:
@@ -73,9 +77,9 @@ def test_idle_in_congestion_without_collision(builder):
     assert m["min_front_gap_m"] > 0.0
     # Seed 3 starts 7.6 m behind a leader that brakes hard: the IDLE target is infeasible
     # at first, so the iOCP assists, and the controller (seeded: key 3) evades across the
-    # line into lane 0 (y < 2 m for 38 steps, down to y = 0.84 m), then returns to lane 1.
+    # line into lane 0 (y < 2 m for 39 steps, down to y = 0.76 m), then returns to lane 1.
     # It never settles in lane 0, so the metric records no lane change; the bumper gaps in
-    # lane 0 while it is across stay positive (no overlap; 2.9 m at the closest).
+    # lane 0 while it is across stay positive (no overlap; 5.5 m at the closest).
     arr = log.arrays()
     y, lane0 = arr["ego"][:, 1], arr["gaps"][:, 0, :]
     across = y < 2.0
@@ -150,7 +154,7 @@ def test_lane_change_beside_a_car_at_the_same_speed_is_rejected():
     # 50 iOCP steps (2.5 s, the paper's n_max; the highway default is 100) of braking open
     # it to only ~2 m: rejected, the ego never leaves lane 1 (y within 0.5 m of its centre
     # throughout).
-    builder = highway_builder(num_samples=512, n_max=50)
+    builder = highway_builder(num_samples=256, n_max=50)
     adapter = _lane_change_scene(seed=1, gap_car_dx=1.0)
     statuses, ys, _ = _drive_recorded(adapter, builder, Command.LANE_LEFT, 70)
     assert statuses[:50] == [SwitchStatus.ASSISTED] * 50
@@ -162,11 +166,12 @@ def test_lane_change_beside_a_car_at_the_same_speed_is_rejected():
 def test_lane_change_beside_a_slower_car_is_assisted_then_safe(builder):
     # The car alongside is 8 m/s slower: while the iOCP holds the ego in its lane the car
     # drops behind, the switch becomes feasible within n_max (after about 27 steps), and
-    # the ego changes lanes ahead of it with a bumper gap of at least 5 m (measured 8.7 m)
-    # at every step its centre is in lane 0.
+    # the ego changes lanes ahead of it with a bumper gap of at least 5 m (measured 8.5 m)
+    # at every step its centre is in lane 0. It settles in lane 0 (the lane change
+    # completes) after 113 steps (at K = 512: within 80).
     adapter = _lane_change_scene(seed=1, gap_car_dx=None)
     _place(adapter, 1.0, lane=0, speed=float(adapter.observe().ego[3]) - 8.0)
-    statuses, ys, gaps = _drive_recorded(adapter, builder, Command.LANE_LEFT, 80)
+    statuses, ys, gaps = _drive_recorded(adapter, builder, Command.LANE_LEFT, 120)
     assert statuses[0] is SwitchStatus.ASSISTED
     first_feasible = statuses.index(SwitchStatus.FEASIBLE)
     assert 0 < first_feasible < 50
@@ -198,7 +203,7 @@ def test_demo_runs_end_to_end(tmp_path):
             "--frame-every",
             "3",
             "--samples",
-            "512",
+            "256",
             "--no-warmup",
             "--cpus",
             "all",  # JAX already runs in this process: pinning now would be refused,
