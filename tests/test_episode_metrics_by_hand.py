@@ -173,7 +173,9 @@ def test_pid_repeats_are_scored_against_highway_envs_target_lane():
 def direct_builder():
     from mpcbuilder.driving.envs.highway_setup import highway_builder
 
-    return highway_builder(num_samples=16, use_switcher=False)
+    # The path is scripted, so K plays no part; 256 as the suite's other direct-mode loops
+    # shares their compiled steps (K = 16 compiled a set for this file alone, ~7 s).
+    return highway_builder(num_samples=256, use_switcher=False)
 
 
 def test_direct_repeats_continue_and_idle_mid_change_is_counted(direct_builder):

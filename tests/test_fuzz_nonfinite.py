@@ -103,7 +103,9 @@ def _builder():
     if BUILDER is None:
         from mpcbuilder.driving.envs.highway_setup import highway_builder
 
-        BUILDER = highway_builder(num_samples=64)
+        # K = 256 as the suite's highway loops: their compiled steps are shared (K = 64
+        # compiled a set for this file alone, ~10 s); K plays no part in what is checked.
+        BUILDER = highway_builder(num_samples=256)
     return BUILDER
 
 
