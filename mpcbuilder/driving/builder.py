@@ -124,13 +124,6 @@ class MPCBuilder:
             )
         self.assigner = assigner if assigner is not None else HighwayAssigner()
         self.composer = composer if composer is not None else Composer()
-        self._abort_test = AbortTest(
-            self.assigner,
-            self.composer,
-            self.solver,
-            solves_keep=self.abort_solves_keep,
-            only_for_target_lane=self.abort_only_for_target_lane,
-        )
         self.use_switcher = use_switcher
         self.switcher = Switcher(
             self.solver,
@@ -415,6 +408,17 @@ class MPCBuilder:
             and task.is_lane_change
             and self._target == task
             and obs.ego_lane == task.origin
+        )
+
+    @property
+    def _abort_test(self) -> AbortTest:
+        # derived on use, so that it always tests with the builder's current parts
+        return AbortTest(
+            self.assigner,
+            self.composer,
+            self.solver,
+            solves_keep=self.abort_solves_keep,
+            only_for_target_lane=self.abort_only_for_target_lane,
         )
 
     def _abort(self, violation: Violation | None) -> None:
