@@ -2,14 +2,18 @@
 
     python -m benchmarks.closed_loop_rate                    # B = 1, 8, 32; 200 steps
     python -m benchmarks.closed_loop_rate --batches 30 --steps 1000 --host-episodes 2
+    python -m benchmarks.closed_loop_rate --batches 32 --schedules gather --trig xla polynomial
 
 Runs, on this machine and in one process: LVLM-MPCBuilder episodes of the highway-env loop
-(:func:`run_episode`, the builder's per-structure compiled steps warmed up first), and
-batches of B episodes of the in-graph loop (:mod:`mpcbuilder.driving.closed_loop`) with
-each solve schedule, compilation timed apart. Prints seconds per episode-step, episodes
-per core-hour (the process's cores: both engines use all of them) and the ratio to the
-highway-env loop, plus the in-graph program's records per episode (the memory an episode
-keeps on the device). Nothing is asserted: the numbers are this machine's.
+(:func:`run_episode`, the builder's per-structure compiled steps warmed up first, the seeds
+run once untimed so that no compilation falls into the timed pass), and batches of B
+episodes of the in-graph loop (:mod:`mpcbuilder.driving.closed_loop`) with each solve
+schedule, compilation timed apart. Prints seconds per episode-step, episodes per core-hour
+(the process's cores, ``--cpus``: both engines use all of them; ``--cpus first`` is one
+core, as each pinned worker of the experiment runs) and the ratio to today's highway-env
+loop (XLA's sin/cos) and to the same controller on highway-env (``--trig``), plus the
+in-graph program's records per episode (the memory an episode keeps on the device).
+Nothing is asserted: the numbers are this machine's.
 """
 
 from __future__ import annotations
@@ -29,32 +33,46 @@ from mpcbuilder.driving.closed_loop import controller, loop_settings, run_episod
 from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
 from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
 from mpcbuilder.driving.envs.highway_setup import highway_builder
+from mpcbuilder.runtime import use_cpus
+from mpcbuilder.trig import METHODS
 from planner.hurried import HurriedDriverPlanner
 from planner.hurried_jax import graph_planner
 
 
-def host_rate(seeds: list[int], steps: int) -> dict:
-    """The highway-env loop: wall per step, and the controller's share."""
-    builder = highway_builder()
+def host_rate(seeds: list[int], steps: int, trig: str = "xla") -> dict:
+    """The highway-env loop: wall per step, and the controller's share, in steady state.
+
+    The seeds run twice: the first pass compiles every control-step structure they meet
+    (``warmup`` compiles the common ones; an episode may meet more, e.g. an abort test, and
+    a compilation inside a 200-step episode is most of its time), the second is timed, as
+    the in-graph program's run is timed apart from its compilation.
+    """
+    builder = highway_builder(trig=trig)
     adapter = HighwayAdapter(HighwayConfig())
     builder.warmup(adapter.reset(seeds[0]))
-    walls, n, ctrl = 0.0, 0, 0.0
-    for seed in seeds:
-        log = run_episode(
+
+    def run(seed: int):
+        return run_episode(
             adapter, HurriedDriverPlanner(), builder, LoopConfig(max_steps=steps), seed
         )
-        walls += log.wall_s
-        n += len(log.u)
-        ctrl += float(np.sum(log.latency_s))
+
+    first = [run(seed) for seed in seeds]
+    logs = [run(seed) for seed in seeds]
     adapter.close()
-    return {"s_per_step": walls / n, "controller_s_per_step": ctrl / n, "steps": n}
+    n = sum(len(log.u) for log in logs)
+    return {
+        "s_per_step": sum(log.wall_s for log in logs) / n,
+        "controller_s_per_step": sum(float(np.sum(log.latency_s)) for log in logs) / n,
+        "first_pass_s_per_step": sum(log.wall_s for log in first) / n,
+        "steps": n,
+    }
 
 
-def graph_rate(seeds: list[int], steps: int, schedule: str, chunk: int) -> dict:
+def graph_rate(seeds: list[int], steps: int, schedule: str, chunk: int, trig: str = "xla") -> dict:
     """One batch of ``len(seeds)`` in-graph episodes: compile, then a timed run."""
     config = HighwayConfig()
     settings = dataclasses.replace(loop_settings(config, "mpcbuilder"), n_steps=steps)
-    ctrl = controller(highway_builder())
+    ctrl = controller(highway_builder(trig=trig))
     planner = graph_planner(HurriedDriverPlanner())
     scenes, road = spawn_scenes(config, seeds)
     run = jax.jit(run_episodes, static_argnames=("schedule", "chunk"))
@@ -87,37 +105,76 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host-episodes", type=int, default=2)
     ap.add_argument("--schedules", nargs="+", default=["gather", "select"])
     ap.add_argument("--chunk", type=int, default=8)
+    ap.add_argument(
+        "--trig",
+        nargs="+",
+        default=["xla"],
+        choices=METHODS,
+        help="the ego bicycle's sin/cos, each measured on both engines (KinematicBicycle.trig)",
+    )
+    ap.add_argument(
+        "--cpus",
+        default="all",
+        help="cores for this process, as mpcbuilder.runtime.use_cpus reads them: 'all' "
+        "(default), or 'first' for one core, as each of the experiment's pinned workers runs",
+    )
     args = ap.parse_args(argv)
+    use_cpus(args.cpus)  # before the first JAX computation: XLA sizes its pool then
     cores = default_workers()
     per_episode = 1000  # a 50 s episode
-    host = host_rate(list(range(100, 100 + args.host_episodes)), args.steps)
-    host_eph = 3600.0 / (host["s_per_step"] * per_episode * cores)
-    rows = [{"engine": "highway-env", "B": 1, **host, "episodes_per_core_hour": host_eph}]
-    for schedule in args.schedules:
-        for b in args.batches:
-            g = graph_rate(list(range(100, 100 + b)), args.steps, schedule, args.chunk)
-            eph = 3600.0 / (g["s_per_step"] * per_episode * cores)
-            rows.append(
-                {
-                    "engine": f"jax/{schedule}",
-                    "B": b,
-                    **g,
-                    "episodes_per_core_hour": eph,
-                    "x_highway_env": eph / host_eph,
-                }
-            )
+
+    def per_core_hour(s_per_step: float) -> float:
+        return 3600.0 / (s_per_step * per_episode * cores)
+
+    host_seeds = list(range(100, 100 + args.host_episodes))
+    # Today's loop (XLA's sin/cos) is the reference of every ratio; a loop with another
+    # trig is measured too, so that each program is also compared with its own controller.
+    hosts = {t: host_rate(host_seeds, args.steps, t) for t in dict.fromkeys(["xla", *args.trig])}
+    today = per_core_hour(hosts["xla"]["s_per_step"])
+    rows = []
+    for trig, host in hosts.items():
+        eph = per_core_hour(host["s_per_step"])
+        rows.append(
+            {
+                "engine": "highway-env",
+                "trig": trig,
+                "B": 1,
+                **host,
+                "episodes_per_core_hour": eph,
+                "x_highway_env": eph / today,
+                "x_same_trig": 1.0,
+            }
+        )
+    for trig in args.trig:
+        for schedule in args.schedules:
+            for b in args.batches:
+                seeds = list(range(100, 100 + b))
+                g = graph_rate(seeds, args.steps, schedule, args.chunk, trig)
+                eph = per_core_hour(g["s_per_step"])
+                rows.append(
+                    {
+                        "engine": f"jax/{schedule}",
+                        "trig": trig,
+                        "B": b,
+                        **g,
+                        "episodes_per_core_hour": eph,
+                        "x_highway_env": eph / today,
+                        "x_same_trig": eph / per_core_hour(hosts[trig]["s_per_step"]),
+                    }
+                )
     print(f"machine: {cores} cores; jax {jax.__version__}; {args.steps} steps per episode run")
-    head = "| engine | B | ms per episode-step | episodes per core-hour (50 s) | × highway-env |"
+    head = "| engine | trig | B | ms per episode-step | episodes per core-hour (50 s) |"
+    head += " × today's highway-env loop | × highway-env, same trig |"
     print(head + " compile [s] | records [kB per 50 s episode] | scratch [MB/episode] |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     nan = float("nan")
     for r in rows:
         print(
-            f"| {r['engine']} | {r['B']} | {1e3 * r['s_per_step']:.2f} | "
-            f"{r['episodes_per_core_hour']:.0f} | {r.get('x_highway_env', 1.0):.1f} | "
-            f"{r.get('compile_s', float('nan')):.1f} | "
+            f"| {r['engine']} | {r['trig']} | {r['B']} | {1e3 * r['s_per_step']:.2f} | "
+            f"{r['episodes_per_core_hour']:.0f} | {r['x_highway_env']:.1f} | "
+            f"{r['x_same_trig']:.1f} | {r.get('compile_s', nan):.1f} | "
             f"{r.get('record_bytes_per_episode', nan) * per_episode / args.steps / 1e3:.0f} | "
-            f"{r.get('scratch_bytes_per_episode', float('nan')) / 1e6:.1f} |"
+            f"{r.get('scratch_bytes_per_episode', nan) / 1e6:.1f} |"
         )
     print(json.dumps(rows, indent=1))
     return 0

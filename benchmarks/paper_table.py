@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     jsonl = out / "episodes.jsonl"
     conditions = cli.conditions_for(args)
     choice = cli.planner_choice(args)
-    specs = episode_specs(conditions, seeds, args.methods, steps, choice, args.samples)
+    specs = episode_specs(conditions, seeds, args.methods, steps, choice, args.samples, args.trig)
     if args.engine == "jax":  # the MPC methods in the program; LVLM2PID stays on highway-env
         specs = [s if s.method == "pid" else dataclasses.replace(s, engine="jax") for s in specs]
 
@@ -178,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         "max_steps": steps,
         "planner": planner_description(choice),
         "num_samples": args.samples,
+        "trig": args.trig,
         "compare": comparisons(args.compare, steps),
     }
     report = write_report(out, specs, rows, conditions, meta, failures)

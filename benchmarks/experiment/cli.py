@@ -155,6 +155,13 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "--steps", type=int, default=None, help="control steps per episode (default: 50 s = 1000)"
     )
     what.add_argument("--samples", type=int, default=1024, help="MPPI samples K (1024)")
+    what.add_argument(
+        "--trig",
+        choices=("xla", "polynomial"),
+        default="xla",
+        help="the MPC methods' bicycle sin/cos: XLA's (default) or the faster polynomial "
+        "(KinematicBicycle.trig; part of the builder's key)",
+    )
 
     plan = p.add_argument_group("planner")
     plan.add_argument("--planner", choices=PLANNER_KINDS, default="offline")

@@ -376,8 +376,10 @@ def episode_specs(
     max_steps: int | None = None,
     planner: PlannerChoice | None = None,
     num_samples: int = 1024,
+    trig: str = "xla",
 ) -> list[EpisodeSpec]:
-    """Cross conditions × their methods (restricted to ``methods``) × seeds.
+    """Cross conditions × their methods (restricted to ``methods``) × seeds, with MPPI's
+    ``num_samples`` and the ego bicycle's ``trig`` for every MPC method.
 
     Returns:
       The specs, condition by condition, method by method, seed by seed. Several may share
@@ -393,7 +395,7 @@ def episode_specs(
             if method not in methods or method not in condition.methods:
                 continue
             ident = planner_identity(choice, condition, method)
-            build = builder_identity(condition, method, num_samples)
+            build = builder_identity(condition, method, num_samples, trig)
             for seed in seeds:
                 specs.append(
                     EpisodeSpec(

@@ -71,8 +71,11 @@ def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -
     return out
 
 
-def builder_identity(condition: Condition, method: str, num_samples: int) -> dict[str, Any] | None:
-    """The MPC builder's settings (None for the PID baseline)."""
+def builder_identity(
+    condition: Condition, method: str, num_samples: int, trig: str = "xla"
+) -> dict[str, Any] | None:
+    """The MPC builder's settings (None for the PID baseline); ``trig`` is the ego
+    bicycle's sin/cos (:class:`~mpcbuilder.primitives.KinematicBicycle`)."""
     if method == "pid":
         return None
     literal = condition.literal
@@ -101,6 +104,8 @@ def builder_identity(condition: Condition, method: str, num_samples: int) -> dic
         out["predict_leader_braking"] = True
     if condition.min_ess:
         out["min_ess"] = float(condition.min_ess)
+    if trig != "xla":
+        out["trig"] = trig
     return out
 
 

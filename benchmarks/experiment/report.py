@@ -98,7 +98,8 @@ def render_report(
         "under test.",
         "",
         f"- Episodes: {steps_label}; MPPI K = {meta['num_samples']}, N = 20, Δτ = 0.05 s; "
-        "n_max = 100 (the paper: 50) with the lesser-evil rule unless a condition says "
+        + ("" if meta.get("trig", "xla") == "xla" else f"the bicycle's sin/cos {meta['trig']}; ")
+        + "n_max = 100 (the paper: 50) with the lesser-evil rule unless a condition says "
         "otherwise; 30 control steps per plan (MPC), 1 Hz planning (PID).",
         f"- Seeds ({len(seeds)}{', the paper-sized set' if paper_seeds else ''}): "
         + _seed_list(seeds)

@@ -85,3 +85,28 @@ def test_the_npcs_see_the_ego_brake_as_a_follower_only_with_a_target_speed():
         adapter.close()
     with pytest.raises(ValueError, match="ego_target_speed"):
         HighwayConfig(ego_target_speed=0.0)
+
+
+def test_the_bicycle_trig_reaches_the_builder_the_program_and_the_experiment_key():
+    from benchmarks import paper_table
+    from benchmarks.experiment.conditions import CONDITIONS, episode_specs
+    from benchmarks.experiment.factories import make_builder
+    from mpcbuilder.driving.closed_loop import controller
+
+    assert highway_builder().composer.ego.trig == "xla"
+    fast = highway_builder(trig="polynomial")
+    assert fast.composer.ego.trig == "polynomial"
+    assert controller(fast).templates.ego.trig == "polynomial"
+    with pytest.raises(ValueError, match="trig must be one of"):
+        highway_builder(trig="cordic")
+    # The default leaves the builder's key as it was (rows run before the option stay
+    # valid); the other method is in the key, and reaches the builder the worker makes.
+    main = CONDITIONS["main"]
+    (old,) = episode_specs([main], [100], ["mpcbuilder"])
+    (new,) = episode_specs([main], [100], ["mpcbuilder"], trig="polynomial")
+    assert "trig" not in old.builder and new.builder["trig"] == "polynomial"
+    assert old.key != new.key
+    assert make_builder(new).composer.ego.trig == "polynomial"
+    assert make_builder(old).composer.ego.trig == "xla"
+    assert paper_table.parse_args(["--trig", "polynomial"]).trig == "polynomial"
+    assert paper_table.parse_args([]).trig == "xla"

@@ -26,7 +26,12 @@ from mpcbuilder.driving.assigner import HighwayAssigner
 from mpcbuilder.driving.builder import MPCBuilder
 from mpcbuilder.driving.composer import Composer
 from mpcbuilder.ocp import U_MAX, U_MIN, Penalty
-from mpcbuilder.primitives import AdaptiveCruise, ConstantSpeed, SurroundingVehicles
+from mpcbuilder.primitives import (
+    AdaptiveCruise,
+    ConstantSpeed,
+    KinematicBicycle,
+    SurroundingVehicles,
+)
 from mpcbuilder.solvers.mppi import MPPI, NOISE_STD
 
 #: The hurried passengers' speed [m/s] (highway-env's speed limit is 30).
@@ -120,6 +125,7 @@ def highway_builder(
     abort_only_for_target_lane: bool = False,
     n_slots: int = 6,
     min_ess: float = 0.0,
+    trig: str = "xla",
     **assigner_options: float,
 ) -> MPCBuilder:
     """An :class:`MPCBuilder` for the highway scenario.
@@ -149,6 +155,9 @@ def highway_builder(
       n_slots: surrounding-vehicle slots.
       min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
         see :class:`~mpcbuilder.solvers.MPPI`).
+      trig: how the ego's bicycle computes sin/cos
+        (:class:`~mpcbuilder.primitives.KinematicBicycle`): ``"xla"`` (default) or the
+        faster ``"polynomial"``.
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
     """
     parts = literal_parts(literal)
@@ -167,7 +176,7 @@ def highway_builder(
             min_ess=min_ess,
         ),
         assigner=highway_assigner(literal=literal, n_slots=n_slots, **assigner_options),
-        composer=Composer(u_min=U_MIN, u_max=U_MAX),
+        composer=Composer(ego=KinematicBicycle(trig=trig), u_min=U_MIN, u_max=U_MAX),
         n_max=n_max,
         rho=rho,
         rho_growth=rho_growth,
