@@ -224,7 +224,7 @@ def solve_batch(
         ``ceil(n / chunk)`` of them.
     """
     if not c.use_switcher:
-        return jax.vmap(lambda p, t, s: solve(c, p, t, s))(p, tasks, state)
+        return _sliced(lambda p, t, s: solve(c, p, t, s), (p, tasks, state), c.params.num_samples)
 
     def main(p, tasks, state):
         # the OCPs are built per episode (a primitive takes no batch axis)
@@ -238,7 +238,7 @@ def solve_batch(
         result, new = mppi_step(c.params, picked, state, x0)
         return result.u, new, _outcome(c, p, tasks, state, x0, mode, feas), _may_abort(tasks, feas)
 
-    u, new, outcome, may_abort = jax.vmap(main)(p, tasks, state)
+    u, new, outcome, may_abort = _sliced(main, (p, tasks, state), c.params.num_samples)
 
     def assisted(p, tasks, state):
         x0, prev, target = _ocps(c, p, tasks)
@@ -255,6 +255,22 @@ def solve_batch(
         back = _gather(may_abort, lambda *a: _keep_solved(c, *a), args, back, chunk)
         outcome = outcome._replace(back_feasible=back[0], back_excess=back[1])
     return u, outcome, new
+
+
+#: Samples of one slice of the batch's main solve (``SAMPLES_PER_SLICE // K`` episodes).
+#: Why: vmapped over the whole batch, every (B, K) row of the rollout is B * K floats, and
+#: at B = 32, K = 1024 (128 kB a row, dozens of rows per stage) the stage's working set
+#: leaves the core's L2 cache: the superset OCP's sample costs took 8.75 ms per episode
+#: against 3.37 ms at B = 8 and 3.61 ms for one episode alone (one core of the 2-core AMD
+#: CI machine class, median of 20). Slices of 8192 samples keep the per-episode cost.
+SAMPLES_PER_SLICE = 8192
+
+
+def _sliced(fn: Any, args: tuple, num_samples: int) -> Any:
+    """``jax.vmap(fn)(*args)``, computed ``SAMPLES_PER_SLICE // num_samples`` episodes at a
+    time (a ``lax.map`` over slices, each vmapped; the same per-episode function)."""
+    size = max(1, SAMPLES_PER_SLICE // num_samples)
+    return jax.lax.map(lambda a: fn(*a), args, batch_size=size)
 
 
 def _gather(wanted: Array, fn: Any, args: tuple, out: Any, chunk: int) -> Any:
