@@ -13,7 +13,8 @@ Two schedules for a batch of episodes. :func:`solve` is one episode's step; unde
 the ``lax.switch`` of :func:`switched_step` becomes a selection, and every episode computes
 the three solves (target, iOCP, previous) and keeps its own. :func:`solve_batch` uses the
 superset structure instead: the target and the previous OCP have one structure, so the
-episodes that solve either are one vmapped solve of the OCP each picked; only the
+episodes that solve either are one solve of the OCP each picked, vmapped over slices of
+:data:`SAMPLES_PER_SLICE` samples (a batch-wide vmap leaves the cache); only the
 episodes whose decision is the iOCP solve it, gathered in chunks of ``chunk`` episodes
 (a ``while_loop`` over as many chunks as there are such episodes; none, most steps).
 With ``abort_solves_keep``, the abort test's plan for keeping the origin lane is one more
