@@ -157,6 +157,8 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
     what.add_argument("--samples", type=int, default=1024, help="MPPI samples K (1024)")
     what.add_argument(
         "--trig",
+        # mpcbuilder.trig.METHODS, written out: this module must not import JAX (a test
+        # checks the two agree)
         choices=("xla", "polynomial"),
         default="xla",
         help="the MPC methods' bicycle sin/cos: XLA's (default) or the faster polynomial "

@@ -108,5 +108,9 @@ def test_the_bicycle_trig_reaches_the_builder_the_program_and_the_experiment_key
     assert old.key != new.key
     assert make_builder(new).composer.ego.trig == "polynomial"
     assert make_builder(old).composer.ego.trig == "xla"
-    assert paper_table.parse_args(["--trig", "polynomial"]).trig == "polynomial"
+    from mpcbuilder.trig import METHODS
+
+    assert [paper_table.parse_args(["--trig", m]).trig for m in METHODS] == list(METHODS)
     assert paper_table.parse_args([]).trig == "xla"
+    with pytest.raises(SystemExit):
+        paper_table.parse_args(["--trig", "cordic"])
