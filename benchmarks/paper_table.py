@@ -51,7 +51,6 @@ from benchmarks.experiment.runner import (  # noqa: E402
     RunSettings,
     code_fingerprint,
     load_records,
-    merge_results,
     run_experiment,
 )
 from benchmarks.experiment.seeds import LOCAL_LLM_SEEDS, QUICK_SEEDS, SEEDS  # noqa: E402
@@ -127,31 +126,16 @@ def main(argv: list[str] | None = None) -> int:
             f"conditions) -> {jsonl}",
             file=sys.stderr,
         )
-        on_host = [s for s in specs if s.engine != "jax"]
         result = run_experiment(
-            on_host,
+            specs,
             jsonl,
             workers=workers,
             ray_address=args.ray,
             settings=settings,
             progress=not args.no_progress,
             retry_failed=args.retry_failed,
+            batch=args.batch,
         )
-        in_graph = [s for s in specs if s.engine == "jax"]
-        if in_graph:
-            from benchmarks.experiment.jax_runner import run_experiment_jax
-
-            result = merge_results(
-                result,
-                run_experiment_jax(
-                    in_graph,
-                    jsonl,
-                    batch=args.batch,
-                    settings=settings,
-                    progress=not args.no_progress,
-                    retry_failed=args.retry_failed,
-                ),
-            )
         rows, failures, failed = result.rows, result.failures, len(result.failed)
         print(
             f"ran {result.ran} episodes ({n_unique - result.ran - failed} found in the JSONL"

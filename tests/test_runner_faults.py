@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # benchmarks/ is not an installed package
 
-from benchmarks.experiment.faults import HOOK, fault_spec  # noqa: E402
+from benchmarks.experiment.faults import HOOK, fault_batch, fault_spec  # noqa: E402
 from benchmarks.experiment.records import load_records  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_experiment  # noqa: E402
 
@@ -125,6 +125,27 @@ def test_a_retried_failure_that_finishes_supersedes_its_record(tmp_path):
     assert len(_lines(jsonl)) == 4  # two failure records, a row, a new failure record
 
 
+def test_a_batch_of_in_graph_episodes_is_retried_and_recorded_as_a_whole(tmp_path):
+    # Two batches of two: in each, one episode dies once (first batch) or hangs (second).
+    # The attempt is the program's: both episodes of a batch share its fate.
+    faults = {11: "ok", 12: "die_once", 21: "ok", 22: "hang"}
+    specs = fault_batch(faults, tmp_path)
+    jsonl = tmp_path / "episodes.jsonl"
+    t0 = time.perf_counter()
+    result = run_experiment(
+        specs, jsonl, workers=2, batch=2, settings=_settings(1.5), progress=False
+    )
+    wall = time.perf_counter() - t0
+    assert {r["seed"]: r["attempts"] for r in result.rows.values()} == {11: 2, 12: 2}
+    reasons = {f["seed"]: f["attempt_reasons"] for f in result.failures.values()}
+    assert reasons == {21: ["timeout", "timeout"], 22: ["timeout", "timeout"]}
+    lines = _lines(jsonl)  # both rows (with their attempts) and both failure records
+    assert sorted(r["seed"] for r in lines) == [11, 12, 21, 22]
+    assert result.retried == 4 and result.ran == 2 and len(result.failed) == 2
+    # A batch's limit is the episode's times its episodes: 3 s here, two attempts each.
+    assert 6.0 < wall < 60
+
+
 def test_settings_reject_nonsense():
     with pytest.raises(ValueError):
         RunSettings(episode_timeout_s=0)
@@ -151,7 +172,19 @@ def test_ray_replaces_dead_and_hung_actors_and_records_failures(tmp_path):
             settings=_settings(3.0),
             progress=False,
         )
+        # A batch whose actor dies under one of its episodes runs again, whole.
+        batch = fault_batch({31: "ok", 32: "die_once"}, tmp_path)
+        batched = run_experiment(
+            batch,
+            tmp_path / "batch.jsonl",
+            ray_address="local",
+            batch=2,
+            settings=_settings(3.0),
+            progress=False,
+        )
     finally:
         ray.shutdown()
     assert result.backend == "ray" and result.workers == 2
     _check_outcomes(result, specs, jsonl, "ray", faults)
+    assert batched.workers == 1 and not batched.failures
+    assert {r["seed"]: r["attempts"] for r in batched.rows.values()} == {31: 2, 32: 2}

@@ -14,6 +14,13 @@ decides whether the episode runs again. An attempt ends in one of four ways:
 Any failure is retried while the episode has attempts left (``RunSettings.attempts``, 2 by
 default: one retry), on a fresh or another worker; after the last one a failure record
 (:func:`~benchmarks.experiment.records.failure_record`) is appended instead of a row.
+
+A task is one episode or a :class:`~benchmarks.experiment.batches.Batch` of in-graph
+episodes. A batch's attempt ends as a whole (its episodes share one program and one
+process), so its episodes are retried together and, after the last attempt, each gets a
+failure record; a finished batch answers one result per episode, and an episode the
+program could not finish (a non-finite control) is recorded failed at once: the program is
+deterministic, so a retry would only repeat it.
 """
 
 from __future__ import annotations
@@ -22,11 +29,20 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from benchmarks.experiment.batches import Batch, Task, episodes
 from benchmarks.experiment.conditions import EpisodeSpec
 from benchmarks.experiment.records import Appender, failure_record
 from benchmarks.experiment.settings import RunSettings
 
-__all__ = ["TIMEOUT", "WORKER_START_S", "Ledger", "died", "error_reason", "start_budget"]
+__all__ = [
+    "TIMEOUT",
+    "WORKER_START_S",
+    "Ledger",
+    "died",
+    "error_reason",
+    "start_budget",
+    "task_budget",
+]
 
 #: The reason of an attempt that ran past the timeout.
 TIMEOUT = "timeout"
@@ -41,6 +57,11 @@ WORKER_START_S = 300.0
 def start_budget(timeout_s: float) -> float:
     """The start phase's limit for an episode timeout of ``timeout_s`` (inf: none)."""
     return max(WORKER_START_S, timeout_s)
+
+
+def task_budget(task: Task, timeout_s: float) -> float:
+    """A phase's limit for ``task``: the episode's limit times its episodes (inf: none)."""
+    return timeout_s * len(episodes(task))
 
 
 def died(exitcode: int | None) -> str:
@@ -64,7 +85,7 @@ def error_reason(exc: BaseException) -> str:
 
 
 class Ledger:
-    """The attempts of every episode of one run, and their JSONL lines.
+    """The attempts of every task of one run, and their episodes' JSONL lines.
 
     Args:
       out: the JSONL appender.
@@ -73,7 +94,7 @@ class Ledger:
       on_row: called with every finished episode's row (after it is on disk).
       on_failure: called with ``(spec, failure record)`` of every episode that failed its
         last attempt (after it is on disk).
-      on_retry: called with ``(spec, reason)`` of every failed attempt that is retried.
+      on_retry: called with ``(task, reason)`` of every failed attempt that is retried.
     """
 
     def __init__(
@@ -83,7 +104,7 @@ class Ledger:
         backend: str,
         on_row: Callable[[dict[str, Any]], None],
         on_failure: Callable[[EpisodeSpec, dict[str, Any]], None],
-        on_retry: Callable[[EpisodeSpec, str], None] = lambda spec, reason: None,
+        on_retry: Callable[[Task, str], None] = lambda task, reason: None,
     ) -> None:
         self.out = out
         self.settings = settings
@@ -91,34 +112,58 @@ class Ledger:
         self.on_row, self.on_failure, self.on_retry = on_row, on_failure, on_retry
         self.reasons: dict[str, list[str]] = {}
         self.t0: dict[str, float] = {}
-        self.retried = 0
+        self.retried = 0  # episode attempts run again
 
-    def start(self, spec: EpisodeSpec) -> None:
-        """An attempt of ``spec`` begins (the first one starts its wall clock)."""
-        self.t0.setdefault(spec.key, time.perf_counter())
+    def start(self, task: Task) -> None:
+        """An attempt of ``task`` begins (the first one starts its episodes' wall clocks)."""
+        for spec in episodes(task):
+            self.t0.setdefault(spec.key, time.perf_counter())
 
-    def finished(self, spec: EpisodeSpec, row: dict[str, Any]) -> None:
-        """An attempt of ``spec`` finished the episode with ``row``."""
+    def finished(self, task: Task, result: Any) -> None:
+        """An attempt of ``task`` finished.
+
+        Args:
+          result: an episode's row; for a batch, one ``("row", row)`` or
+            ``("error", reason, text)`` per episode, in order.
+        """
+        if not isinstance(task, Batch):
+            self._row(task, result)
+            return
+        if len(result) != len(task.specs):
+            raise ValueError(f"{len(task.specs)} episodes, {len(result)} results")
+        for spec, (kind, *payload) in zip(task.specs, result, strict=True):
+            if kind == "row":
+                self._row(spec, payload[0])
+            else:
+                self._record(spec, [*self.reasons.get(spec.key, []), payload[0]], payload[1])
+
+    def failed(self, task: Task, reason: str, text: str = "") -> bool:
+        """An attempt of ``task`` failed (all its episodes with it).
+
+        Returns:
+          True when the driver must run ``task`` again; False when its episodes are
+          recorded failed.
+        """
+        specs = episodes(task)
+        for spec in specs:
+            self.reasons.setdefault(spec.key, []).append(reason)
+        if len(self.reasons[specs[0].key]) < self.settings.attempts:
+            self.retried += len(specs)
+            self.on_retry(task, reason)
+            return True
+        for spec in specs:
+            self._record(spec, self.reasons[spec.key], text)
+        return False
+
+    def _row(self, spec: EpisodeSpec, row: dict[str, Any]) -> None:
         row = {**row, "attempts": len(self.reasons.get(spec.key, ())) + 1}
         self.out.write(row)
         self.on_row(row)
 
-    def failed(self, spec: EpisodeSpec, reason: str, text: str = "") -> bool:
-        """An attempt of ``spec`` failed.
-
-        Returns:
-          True when the driver must run ``spec`` again; False when it is recorded failed.
-        """
-        reasons = self.reasons.setdefault(spec.key, [])
-        reasons.append(reason)
-        if len(reasons) < self.settings.attempts:
-            self.retried += 1
-            self.on_retry(spec, reason)
-            return True
+    def _record(self, spec: EpisodeSpec, reasons: list[str], text: str) -> None:
         wall = time.perf_counter() - self.t0.get(spec.key, time.perf_counter())
         record = failure_record(
             spec, reasons, text, wall_s=wall, backend=self.backend, code=self.settings.code
         )
         self.out.write(record)
         self.on_failure(spec, record)
-        return False

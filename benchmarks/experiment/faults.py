@@ -15,6 +15,11 @@ spec: :func:`fault_spec` puts the behaviour and a state folder into the planner 
 - ``"raise"``: raises :class:`RuntimeError`.
 
 "Once" is remembered in files of the state folder, shared by all the workers of a machine.
+
+:func:`fault_batch` makes in-graph specs of one group (their planner field names every
+seed's fault), which the runner batches (:mod:`~benchmarks.experiment.batches`): the
+hook then runs per episode of the batch, so one episode that dies or hangs takes its
+batch's attempt with it.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from typing import Any
 
 from benchmarks.experiment.conditions import EpisodeSpec
 
-__all__ = ["FAULTS", "HOOK", "fault_spec", "scripted"]
+__all__ = ["FAULTS", "HOOK", "fault_batch", "fault_spec", "scripted"]
 
 #: The hook's name for ``RunSettings.episode_hook``.
 HOOK = "benchmarks.experiment.faults:scripted"
@@ -43,6 +48,24 @@ def fault_spec(
         raise ValueError(f"fault must be one of {FAULTS}, got {fault!r}")
     planner = {"kind": "fault", "fault": fault, "state": str(state_dir)}
     return EpisodeSpec(condition, method, seed, max_steps=1, planner=planner, builder=None)
+
+
+def fault_batch(
+    faults: dict[int, str], state_dir: str | Path, method: str = "mpcbuilder"
+) -> list[EpisodeSpec]:
+    """In-graph specs, one per ``seed: fault``, that the runner puts in one group."""
+    bad = set(faults.values()) - set(FAULTS)
+    if bad:
+        raise ValueError(f"faults must be among {FAULTS}, got {sorted(bad)}")
+    planner = {
+        "kind": "fault",
+        "faults": {str(seed): fault for seed, fault in faults.items()},
+        "state": str(state_dir),
+    }
+    return [
+        EpisodeSpec("main", method, seed, max_steps=1, planner=planner, builder=None, engine="jax")
+        for seed in faults
+    ]
 
 
 def _first_attempt(spec: EpisodeSpec) -> bool:
@@ -66,7 +89,7 @@ def scripted(spec: EpisodeSpec, phase: str) -> dict[str, Any] | None:
       In the episode phase, the outcome fields of a finished episode (a successful one,
       no lane change) for the row.
     """
-    fault = spec.planner["fault"]
+    fault = spec.planner.get("fault") or spec.planner["faults"][str(spec.seed)]
     if phase == "setup":
         if fault == "hang_setup":
             _hang()

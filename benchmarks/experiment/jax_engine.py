@@ -79,6 +79,7 @@ class JaxEngine:
         self._settings = settings
         self._run = jax.jit(run_episodes, static_argnames=("schedule", "chunk"))
         self._programs: dict[int, Any] = {}  # compiled, by batch size
+        self._prepared: tuple[Any, ...] | None = None  # (seeds, args, road, compile_s)
 
     @classmethod
     def paper(
@@ -103,12 +104,12 @@ class JaxEngine:
         """Control steps per episode."""
         return self._settings.n_steps
 
-    def logs(self, seeds: Sequence[int]) -> tuple[list[Any], float, float]:
-        """One batch (all ``seeds``) as one program.
+    def prepare(self, seeds: Sequence[int]) -> float:
+        """Spawn ``seeds``' scenes and compile the program for their batch size, ahead of
+        :meth:`logs` (which does both itself when not done).
 
         Returns:
-          ``(logs, wall_s, compile_s)``: the episode logs, the run's wall time, and the
-          compilation it needed first (0 when a batch of this size ran before).
+          The compilation's time, 0 when a batch of this size was compiled before.
         """
         scenes, road = spawn_scenes(self.config, seeds)
         args = (
@@ -120,12 +121,27 @@ class JaxEngine:
             jnp.asarray(seeds, jnp.int32),
         )
         compile_s = 0.0
-        program = self._programs.get(len(seeds))
-        if program is None:
+        if len(seeds) not in self._programs:
             t0 = time.perf_counter()
             program = self._run.lower(*args, schedule=self.schedule, chunk=self.chunk).compile()
             compile_s = time.perf_counter() - t0
             self._programs[len(seeds)] = program
+        self._prepared = (tuple(int(s) for s in seeds), args, road, compile_s)
+        return compile_s
+
+    def logs(self, seeds: Sequence[int]) -> tuple[list[Any], float, float]:
+        """One batch (all ``seeds``) as one program.
+
+        Returns:
+          ``(logs, wall_s, compile_s)``: the episode logs, the run's wall time, and the
+          compilation it needed first (by :meth:`prepare` or now; 0 when a batch of this
+          size ran before).
+        """
+        if self._prepared is None or self._prepared[0] != tuple(int(s) for s in seeds):
+            self.prepare(seeds)
+        _, args, road, compile_s = self._prepared
+        self._prepared = None
+        program = self._programs[len(seeds)]
         t0 = time.perf_counter()
         out = jax.block_until_ready(program(*args))
         wall = time.perf_counter() - t0

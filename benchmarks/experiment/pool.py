@@ -1,15 +1,17 @@
-"""The process-pool driver: spawned workers, one episode each at a time, replaced when they die.
+"""The process-pool driver: spawned workers, one task each at a time, replaced when they die.
 
 Not :class:`concurrent.futures.ProcessPoolExecutor`: when one of its workers dies, every
 pending future fails with ``BrokenProcessPool`` and nothing says whose episode killed it,
 and it cannot stop one task that hangs. Here each worker is a spawned process of its own
-with a pipe to the parent, and the parent hands it one episode at a time, so it always
-knows which episode a worker is running and since when:
+with a pipe to the parent, and the parent hands it one task at a time (an episode, or a
+batch of in-graph episodes: :mod:`~benchmarks.experiment.batches`), so it always knows
+which task a worker is running and since when:
 
 - a new worker says ``ready`` once started (a start has its own limit,
   :data:`~benchmarks.experiment.attempts.WORKER_START_S`); the worker answers ``begin``
   when the episode's setup is done and then the row (or the exception's text); the setup
-  and the episode each have ``RunSettings.episode_timeout_s``;
+  and the episode each have ``RunSettings.episode_timeout_s`` (a batch: times its
+  episodes);
 - a worker whose process ends under an episode (its pipe closes, its sentinel fires: out of
   memory, a segfault, a kill) is reaped and its exit code becomes the attempt's reason;
 - a worker past its deadline is killed (SIGKILL: a stalled native call ignores anything
@@ -35,15 +37,22 @@ import traceback
 from collections.abc import Sequence
 from typing import Any
 
-from benchmarks.experiment.attempts import TIMEOUT, Ledger, died, error_reason, start_budget
-from benchmarks.experiment.conditions import EpisodeSpec
+from benchmarks.experiment.attempts import (
+    TIMEOUT,
+    Ledger,
+    died,
+    error_reason,
+    start_budget,
+    task_budget,
+)
+from benchmarks.experiment.batches import Task
 from benchmarks.experiment.settings import RunSettings, worker_env
 
 __all__ = ["run_pool"]
 
 
 def _serve(conn: Any, env: dict[str, str], settings: RunSettings, core: int | None) -> None:
-    """A worker process's main loop: episodes in, ``begin`` and rows (or errors) out."""
+    """A worker process's main loop: tasks in, ``begin`` and results (or errors) out."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # The worker module is imported only now, after the environment is set.
     from benchmarks.experiment.worker import init_worker
@@ -52,26 +61,26 @@ def _serve(conn: Any, env: dict[str, str], settings: RunSettings, core: int | No
     conn.send(("ready", None))
     while True:
         try:
-            spec = conn.recv()
+            task = conn.recv()
         except (EOFError, OSError):
             return
-        if spec is None:
+        if task is None:
             return
         try:
-            worker.prepare(spec)
+            worker.prepare(task)
             conn.send(("begin", None))
-            conn.send(("row", worker.run(spec)))
+            conn.send(("row", worker.run(task)))
         except Exception as exc:
             conn.send(("error", (error_reason(exc), traceback.format_exc())))
 
 
 @dataclasses.dataclass
 class _Slot:
-    """One worker process, its pipe, and the episode it runs (None: idle)."""
+    """One worker process, its pipe, and the task it runs (None: idle)."""
 
     process: Any
     conn: Any
-    spec: EpisodeSpec | None = None
+    task: Task | None = None
     deadline: float = math.inf
     ready: bool = False  # said "ready": started
 
@@ -85,7 +94,7 @@ class _Pool:
         self.env = worker_env()
         self.settings, self.ledger = settings, ledger
         self.timeout = settings.episode_timeout_s or math.inf
-        self.queue: collections.deque[EpisodeSpec] = collections.deque()
+        self.queue: collections.deque[Task] = collections.deque()
         self.slots: list[_Slot | None] = [None] * workers
 
     def start(self, i: int) -> _Slot:
@@ -110,26 +119,29 @@ class _Pool:
         self.slots[i] = None
 
     def fail(self, slot: _Slot, reason: str, text: str) -> None:
-        spec, slot.spec = slot.spec, None
-        if self.ledger.failed(spec, reason, text):
-            self.queue.appendleft(spec)  # its retry goes to the next free worker
+        task, slot.task = slot.task, None
+        if self.ledger.failed(task, reason, text):
+            self.queue.appendleft(task)  # its retry goes to the next free worker
 
     def assign(self) -> None:
         for i, slot in enumerate(self.slots):
             if not self.queue:
                 return
-            if slot is not None and slot.spec is None and not slot.process.is_alive():
+            if slot is not None and slot.task is None and not slot.process.is_alive():
                 self.retire(i)  # died while idle (killed from outside): no episode lost
                 slot = None
             if slot is None:
                 slot = self.slots[i] = self.start(i)
-            if slot.spec is None:
-                spec = self.queue.popleft()
-                budget = self.timeout if slot.ready else start_budget(self.timeout)
-                slot.spec, slot.deadline = spec, time.monotonic() + budget
-                self.ledger.start(spec)
+            if slot.task is None:
+                task = self.queue.popleft()
+                if slot.ready:
+                    budget = task_budget(task, self.timeout)
+                else:
+                    budget = start_budget(self.timeout)
+                slot.task, slot.deadline = task, time.monotonic() + budget
+                self.ledger.start(task)
                 try:
-                    slot.conn.send(spec)
+                    slot.conn.send(task)
                 except OSError:
                     pass  # it died just now: collect() sees its sentinel and fails the attempt
 
@@ -138,32 +150,33 @@ class _Pool:
         slot = self.slots[i]
         dead = False
         try:
-            while slot.spec is not None and slot.conn.poll():
+            while slot.task is not None and slot.conn.poll():
                 kind, payload = slot.conn.recv()
+                budget = task_budget(slot.task, self.timeout)
                 if kind == "ready":
                     slot.ready = True
-                    slot.deadline = time.monotonic() + self.timeout  # the setup's budget
+                    slot.deadline = time.monotonic() + budget  # the setup's budget
                 elif kind == "begin":
-                    slot.deadline = time.monotonic() + self.timeout  # the episode's own budget
+                    slot.deadline = time.monotonic() + budget  # the episode's own budget
                 elif kind == "row":
-                    spec, slot.spec = slot.spec, None
-                    self.ledger.finished(spec, payload)
+                    task, slot.task = slot.task, None
+                    self.ledger.finished(task, payload)
                 else:
                     self.fail(slot, *payload)
         except (EOFError, OSError):
             dead = True
         if dead or not slot.process.is_alive():
             slot.process.join()
-            if slot.spec is not None:
+            if slot.task is not None:
                 code = slot.process.exitcode
                 self.fail(slot, died(code), f"the worker process ended with exit code {code}")
             self.retire(i)
 
-    def run(self, todo: Sequence[EpisodeSpec]) -> None:
+    def run(self, todo: Sequence[Task]) -> None:
         self.queue.extend(todo)
         while True:
             self.assign()
-            busy = [i for i, s in enumerate(self.slots) if s is not None and s.spec is not None]
+            busy = [i for i, s in enumerate(self.slots) if s is not None and s.task is not None]
             if not busy:
                 return
             wait_s = min(self.slots[i].deadline for i in busy) - time.monotonic()
@@ -176,9 +189,10 @@ class _Pool:
             now = time.monotonic()
             for i in busy:
                 slot = self.slots[i]
-                if slot is not None and slot.spec is not None and now >= slot.deadline:
+                if slot is not None and slot.task is not None and now >= slot.deadline:
+                    limit = task_budget(slot.task, self.timeout)
                     self.retire(i)
-                    self.fail(slot, TIMEOUT, f"no answer within {self.timeout:g} s: killed")
+                    self.fail(slot, TIMEOUT, f"no answer within {limit:g} s: killed")
 
     def close(self) -> None:
         for slot in self.slots:
@@ -193,9 +207,7 @@ class _Pool:
                 self.retire(i)
 
 
-def run_pool(
-    todo: Sequence[EpisodeSpec], workers: int, settings: RunSettings, ledger: Ledger
-) -> None:
+def run_pool(todo: Sequence[Task], workers: int, settings: RunSettings, ledger: Ledger) -> None:
     """Run ``todo`` on ``workers`` spawned worker processes, reporting to ``ledger``."""
     pool = _Pool(workers, settings, ledger)
     try:

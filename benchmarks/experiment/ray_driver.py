@@ -3,8 +3,9 @@
 The same design as the process pool (:mod:`~benchmarks.experiment.pool`), with actors for
 processes: each actor is a worker process holding its adapters and compiled builders
 between episodes (:class:`~benchmarks.experiment.worker.Worker`), and the driver hands it
-one episode at a time, in two calls (``prepare``, then ``run``), each waited for with
-``ray.wait(timeout=...)`` against ``RunSettings.episode_timeout_s`` (a new actor first
+one task at a time (an episode or a batch, :mod:`~benchmarks.experiment.batches`), in two
+calls (``prepare``, then ``run``), each waited for with ``ray.wait(timeout=...)`` against
+``RunSettings.episode_timeout_s``, times a batch's episodes (a new actor first
 answers ``ready``, with the start's own limit,
 :data:`~benchmarks.experiment.attempts.WORKER_START_S`):
 
@@ -31,8 +32,14 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
-from benchmarks.experiment.attempts import TIMEOUT, Ledger, error_reason, start_budget
-from benchmarks.experiment.conditions import EpisodeSpec
+from benchmarks.experiment.attempts import (
+    TIMEOUT,
+    Ledger,
+    error_reason,
+    start_budget,
+    task_budget,
+)
+from benchmarks.experiment.batches import Task
 from benchmarks.experiment.settings import REPO_ROOT, RunSettings, worker_env
 
 __all__ = ["RayWorker", "run_ray"]
@@ -50,11 +57,11 @@ class RayWorker:
     def ready(self) -> int:
         return os.getpid()
 
-    def prepare(self, spec: EpisodeSpec) -> None:
-        self.worker.prepare(spec)
+    def prepare(self, task: Task) -> None:
+        self.worker.prepare(task)
 
-    def run(self, spec: EpisodeSpec) -> dict[str, Any]:
-        return self.worker.run(spec)
+    def run(self, task: Task) -> Any:
+        return self.worker.run(task)
 
 
 def _init(address: str | None, workers: int | None) -> bool:
@@ -83,7 +90,7 @@ def _init(address: str | None, workers: int | None) -> bool:
 
 
 def run_ray(
-    todo: Sequence[EpisodeSpec],
+    todo: Sequence[Task],
     address: str | None,
     workers: int | None,
     settings: RunSettings,
@@ -117,16 +124,19 @@ def run_ray(
     timeout = settings.episode_timeout_s or math.inf
     queue = collections.deque(todo)
     actors: list[Any] = [None] * n
-    pending: dict[Any, tuple[int, EpisodeSpec, str, float]] = {}  # ref -> slot, spec, phase
+    pending: dict[Any, tuple[int, Task, str, float]] = {}  # ref -> slot, task, phase
+
+    def deadline(task: Task) -> float:
+        return time.monotonic() + task_budget(task, timeout)
 
     def replace(i: int) -> None:
         if actors[i] is not None:
             ray.kill(actors[i], no_restart=True)
         actors[i] = None
 
-    def fail(spec: EpisodeSpec, reason: str, text: str) -> None:
-        if ledger.failed(spec, reason, text):
-            queue.appendleft(spec)
+    def fail(task: Task, reason: str, text: str) -> None:
+        if ledger.failed(task, reason, text):
+            queue.appendleft(task)
 
     try:
         while True:
@@ -134,15 +144,15 @@ def run_ray(
             for i in sorted(idle):
                 if not queue:
                     break
-                spec = queue.popleft()
-                ledger.start(spec)
+                task = queue.popleft()
+                ledger.start(task)
                 if actors[i] is None:
                     actors[i] = actor_class.remote(settings)
                     ref = actors[i].ready.remote()
-                    pending[ref] = (i, spec, "start", time.monotonic() + start_budget(timeout))
+                    pending[ref] = (i, task, "start", time.monotonic() + start_budget(timeout))
                 else:
-                    ref = actors[i].prepare.remote(spec)
-                    pending[ref] = (i, spec, "setup", time.monotonic() + timeout)
+                    ref = actors[i].prepare.remote(task)
+                    pending[ref] = (i, task, "setup", deadline(task))
             if not pending:
                 break
             wait_s = min(d for *_, d in pending.values()) - time.monotonic()
@@ -152,30 +162,31 @@ def run_ray(
                 timeout=None if math.isinf(wait_s) else max(0.0, wait_s),
             )
             for ref in ready:
-                i, spec, phase, _ = pending.pop(ref)
+                i, task, phase, _ = pending.pop(ref)
                 try:
                     value = ray.get(ref, timeout=60)
                 except RayTaskError as exc:  # the episode raised; the actor lives on
                     cause = getattr(exc, "cause", None) or exc
-                    fail(spec, error_reason(cause), str(exc))
+                    fail(task, error_reason(cause), str(exc))
                 except (RayActorError, GetTimeoutError) as exc:
                     replace(i)
-                    fail(spec, f"worker died ({type(exc).__name__})", str(exc))
+                    fail(task, f"worker died ({type(exc).__name__})", str(exc))
                 else:
                     if phase == "start":
-                        ref = actors[i].prepare.remote(spec)
-                        pending[ref] = (i, spec, "setup", time.monotonic() + timeout)
+                        ref = actors[i].prepare.remote(task)
+                        pending[ref] = (i, task, "setup", deadline(task))
                     elif phase == "setup":
-                        ref = actors[i].run.remote(spec)
-                        pending[ref] = (i, spec, "episode", time.monotonic() + timeout)
+                        ref = actors[i].run.remote(task)
+                        pending[ref] = (i, task, "episode", deadline(task))
                     else:
-                        ledger.finished(spec, value)
+                        ledger.finished(task, value)
             now = time.monotonic()
-            for ref, (i, spec, _phase, deadline) in list(pending.items()):
-                if now >= deadline:
+            for ref, (i, task, _phase, due) in list(pending.items()):
+                if now >= due:
                     del pending[ref]
                     replace(i)
-                    fail(spec, TIMEOUT, f"no answer within {timeout:g} s: actor killed")
+                    limit = task_budget(task, timeout)
+                    fail(task, TIMEOUT, f"no answer within {limit:g} s: actor killed")
     finally:
         for i in range(n):
             if actors[i] is not None:

@@ -6,7 +6,9 @@ the process pool (:mod:`~benchmarks.experiment.pool`) or Ray
 (:mod:`~benchmarks.experiment.ray_driver`) — whose workers
 (:mod:`~benchmarks.experiment.worker`) all run the same code with the same settings
 (:mod:`~benchmarks.experiment.settings`), so an episode's outcome does not depend on the
-backend or the worker; only the timing fields (:data:`NON_OUTCOME_FIELDS`) do.
+backend or the worker; only the timing fields (:data:`NON_OUTCOME_FIELDS`) do. In-graph
+episodes (``EpisodeSpec.engine == "jax"``) go to the same workers in batches, one compiled
+program per batch (:mod:`~benchmarks.experiment.batches`).
 
 Long runs meet dead workers and hung episodes. Neither stops the run: a worker that dies
 (out of memory, a segfault in native code, a kill) is replaced, an episode past
@@ -36,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.experiment.attempts import Ledger
+from benchmarks.experiment.batches import Task, check_in_graph, describe, tasks
 from benchmarks.experiment.conditions import EpisodeSpec
 from benchmarks.experiment.records import Appender, load_records, load_rows
 from benchmarks.experiment.settings import (
@@ -56,7 +59,6 @@ __all__ = [
     "comparable",
     "load_records",
     "load_rows",
-    "merge_results",
     "pending_specs",
     "run_experiment",
     "run_spec",
@@ -131,11 +133,14 @@ def run_experiment(
     settings: RunSettings | None = None,
     progress: bool = True,
     retry_failed: bool = False,
+    batch: int = 32,
 ) -> ExperimentResult:
     """Run every episode of ``specs`` that ``jsonl`` does not hold yet, appending its line.
 
     Args:
-      specs: the episodes (duplicate keys run once).
+      specs: the episodes (duplicate keys run once). In-graph ones (``engine == "jax"``)
+        run in batches of ``batch`` (:mod:`~benchmarks.experiment.batches`), one compiled
+        program per batch, each batch on one worker like an episode.
       jsonl: the per-episode results file (created if missing).
       workers: pool size (default: the machine's cores), or Ray's CPU count for a local
         Ray instance (and the number of actors: at most the cluster's CPUs).
@@ -147,20 +152,24 @@ def run_experiment(
       progress: show a progress bar across episodes.
       retry_failed: run again the episodes the JSONL records as failed (default: they
         stay failed).
+      batch: in-graph episodes per program.
 
     Returns:
       The rows and failure records of all requested episodes, and what this call did.
     """
     t0 = time.perf_counter()
     settings = settings if settings is not None else RunSettings()
+    if not settings.episode_hook:  # a hook runs its own fake episodes, of any spec
+        check_in_graph(specs)
     jsonl = Path(jsonl)
     pending = pending_specs(specs, jsonl, settings.code, retry_failed)
     unique, done, failures, stale = pending.unique, pending.done, pending.failures, pending.stale
     # stable: conditions and seeds keep their order within a method
     todo = sorted(pending.todo, key=lambda s: _COST[s.method])
+    work = tasks(todo, batch)
     backend = "pool" if ray_address is None else "ray"
     n_workers = max(1, workers if workers is not None else default_workers())
-    n_workers = min(n_workers, len(todo)) if todo else 0
+    n_workers = min(n_workers, len(work)) if work else 0
     failed: list[tuple[EpisodeSpec, str]] = []
     retried = 0
     if todo:
@@ -192,21 +201,18 @@ def run_experiment(
                 )
                 bar.update()
 
-            def on_retry(spec: EpisodeSpec, reason: str) -> None:
-                bar.write(
-                    f"episode {spec.method} seed {spec.seed} ({spec.condition}): {reason}; "
-                    "trying again"
-                )
+            def on_retry(task: Task, reason: str) -> None:
+                bar.write(f"{describe(task)}: {reason}; trying again")
 
             ledger = Ledger(out, settings, backend, on_row, on_failure, on_retry)
             if backend == "pool":
                 from benchmarks.experiment.pool import run_pool
 
-                run_pool(todo, n_workers, settings, ledger)
+                run_pool(work, n_workers, settings, ledger)
             else:
                 from benchmarks.experiment.ray_driver import run_ray
 
-                n_workers = run_ray(todo, ray_address, workers, settings, ledger)
+                n_workers = run_ray(work, ray_address, workers, settings, ledger)
             retried = ledger.retried
     return ExperimentResult(
         rows={k: done[k] for k in unique if k in done},
@@ -218,20 +224,4 @@ def run_experiment(
         stale=stale,
         failures={k: failures[k] for k in unique if k in failures and k not in done},
         retried=retried,
-    )
-
-
-def merge_results(a: ExperimentResult, b: ExperimentResult) -> ExperimentResult:
-    """Two runs' results as one (e.g. the highway-env loop's and the JAX engine's)."""
-    backends = [r.backend for r in (a, b) if r.ran or r.failed] or [a.backend]
-    return ExperimentResult(
-        rows={**a.rows, **b.rows},
-        ran=a.ran + b.ran,
-        failed=a.failed + b.failed,
-        wall_s=a.wall_s + b.wall_s,
-        backend="+".join(dict.fromkeys(backends)),
-        workers=max(a.workers, b.workers),
-        stale=a.stale + b.stale,
-        failures={**a.failures, **b.failures},
-        retried=a.retried + b.retried,
     )

@@ -18,6 +18,9 @@ latency whatever a worker happened to run before. An XLA persistent compilation 
 (``jax_cache_dir``, :func:`mpcbuilder.enable_persistent_cache`) lets a worker load what
 another worker, or an earlier run, already compiled.
 
+A task can also be a :class:`~benchmarks.experiment.batches.Batch` of in-graph episodes,
+which the worker hands to its :class:`~benchmarks.experiment.batch_worker.BatchWorker`.
+
 A pool worker is pinned to the core its driver gives it; a Ray worker takes core
 ``pid mod cores`` of its host (Ray does not say which worker slot it is, so two may share a
 core: slower, never different).
@@ -34,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.experiment.batches import Batch, Task
 from benchmarks.experiment.conditions import METHOD_NAMES, EpisodeSpec
 from benchmarks.experiment.factories import (
     builder_key,
@@ -85,6 +89,17 @@ class Worker:
         self.builders: dict[Any, Any] = {}
         self.setup_s: dict[str, float] = {}  # spec key -> setup time not yet in a row
         self.ident = {"pid": os.getpid(), "host": socket.gethostname(), "cores": self.cores}
+        self._batches: Any = None  # the BatchWorker, made when a batch first comes
+
+    @property
+    def batches(self) -> Any:
+        """The in-graph engines of this worker (:mod:`~benchmarks.experiment.batch_worker`)."""
+        if self._batches is None:
+            from benchmarks.experiment.batch_worker import BatchWorker
+
+            hook = _hook(self.settings.episode_hook) if self.settings.episode_hook else None
+            self._batches = BatchWorker(self._row, hook)
+        return self._batches
 
     def resources(self, spec: EpisodeSpec) -> tuple[Any, Any, float]:
         t0 = time.perf_counter()
@@ -109,8 +124,11 @@ class Worker:
             builder = self.builders[bkey]
         return self.adapters[skey], builder, time.perf_counter() - t0
 
-    def prepare(self, spec: EpisodeSpec) -> None:
-        """The setup phase: build (once) what the episode needs."""
+    def prepare(self, spec: Task) -> None:
+        """The setup phase: build (once) what the episode (or batch) needs."""
+        if isinstance(spec, Batch):
+            self.batches.prepare(spec)
+            return
         t0 = time.perf_counter()
         if self.settings.episode_hook:
             _hook(self.settings.episode_hook)(spec, "setup")
@@ -118,8 +136,11 @@ class Worker:
             self.resources(spec)
         self.setup_s[spec.key] = self.setup_s.get(spec.key, 0.0) + time.perf_counter() - t0
 
-    def run(self, spec: EpisodeSpec) -> dict[str, Any]:
-        """The episode phase: run it and return its JSONL row."""
+    def run(self, spec: Task) -> Any:
+        """The episode phase: run it and return its JSONL row (a batch: see
+        :meth:`~benchmarks.experiment.batch_worker.BatchWorker.run`)."""
+        if isinstance(spec, Batch):
+            return self.batches.run(spec)
         if self.settings.episode_hook:  # JSON-ready by the hook's contract
             outcome = _hook(self.settings.episode_hook)(spec, "episode") or {}
             return self._row(spec, outcome, self.setup_s.pop(spec.key, 0.0))

@@ -1,9 +1,10 @@
-"""``paper_table.py --engine jax``: the JSONL rows, their keys, the resume, what it refuses."""
+"""``paper_table.py --engine jax``: batches on the pool, their rows, the resume, refusals."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -18,10 +19,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.experiment import cli  # noqa: E402
+from benchmarks.experiment.batches import Batch, check_in_graph, tasks  # noqa: E402
 from benchmarks.experiment.conditions import CONDITIONS, episode_specs  # noqa: E402
-from benchmarks.experiment.jax_runner import check_specs, run_experiment_jax  # noqa: E402
 from benchmarks.experiment.planner_choice import PlannerChoice  # noqa: E402
-from benchmarks.experiment.runner import RunSettings  # noqa: E402
+from benchmarks.experiment.runner import RunSettings, run_experiment  # noqa: E402
 from benchmarks.experiment.seeds import SCALE_SEED_START  # noqa: E402
 from mpcbuilder.driving.closed_loop.tasks import STAT_NAMES  # noqa: E402
 
@@ -43,10 +44,11 @@ def test_rows_keys_and_resume(tmp_path):
     }
     assert not host_keys & {s.key for s in specs}  # never a highway-env loop's row
     jsonl = tmp_path / "episodes.jsonl"
-    result = run_experiment_jax(
-        specs, jsonl, batch=2, settings=RunSettings(code="c0"), progress=False
-    )
-    assert result.ran == 4 and not result.failed and result.backend == "jax"
+    # One pool worker, pinned to one core: both methods' batches, one after the other.
+    settings = RunSettings(code="c0", jax_cache_dir=os.environ.get("MPCBUILDER_COMPILE_CACHE"))
+    result = run_experiment(specs, jsonl, workers=1, batch=2, settings=settings, progress=False)
+    assert result.ran == 4 and not result.failed and result.backend == "pool"
+    assert result.workers == 1
     lines = [json.loads(x) for x in jsonl.read_text().splitlines()]
     assert sorted((r["method"], r["seed"]) for r in lines) == [
         ("direct", 100),
@@ -56,27 +58,47 @@ def test_rows_keys_and_resume(tmp_path):
     ]
     for r in lines:
         assert r["engine"] == "jax" and r["code"] == "c0" and r["batch_size"] == 2
+        assert r["attempts"] == 1 and len(r["worker"]["cores"]) == 1
         assert r["steps"] == STEPS and r["success"] is True
         assert set(r["builder_stats"]) == set(STAT_NAMES)  # the builder's counters, all
         assert r["planning_steps"] == 2  # a plan at step 0 and at step 30 of 40
     # one compilation per method (one batch size), charged to the batch's first episode
     assert sum(r["compilations"] for r in lines) == 2
-    again = run_experiment_jax(
-        specs, jsonl, batch=2, settings=RunSettings(code="c0"), progress=False
-    )
+    again = run_experiment(specs, jsonl, workers=1, batch=2, settings=settings, progress=False)
     assert again.ran == 0 and len(again.rows) == 4
     assert len(jsonl.read_text().splitlines()) == 4
 
 
-def test_refuses_what_the_program_does_not_run():
+def test_refuses_what_the_program_does_not_run(tmp_path):
     with pytest.raises(ValueError, match="MPC methods"):
-        check_specs(_specs(methods=("pid",)))
+        check_in_graph(_specs(methods=("pid",)))
     menu = [dataclasses.replace(s, builder={**s.builder, "menu": True}) for s in _specs()]
     with pytest.raises(ValueError, match="feasibility menu"):
-        check_specs(menu)
+        check_in_graph(menu)
     local = [dataclasses.replace(s, planner={"kind": "local"}) for s in _specs()]
     with pytest.raises(ValueError, match="offline planner"):
-        check_specs(local)
+        run_experiment(local, tmp_path / "e.jsonl", progress=False)  # before any worker
+    assert not (tmp_path / "e.jsonl").exists()
+
+
+def test_tasks_batch_each_group_in_order_and_leave_the_rest_alone():
+    jax_specs = _specs(seeds=(1, 2, 3, 4, 5))  # mpcbuilder 1..5, direct 1..5
+    host = episode_specs([CONDITIONS["main"]], (7,), ("pid",), STEPS, PlannerChoice(), 256)
+    work = tasks([*host, *jax_specs], 2)
+    assert [type(t).__name__ for t in work] == ["Batch"] * 6 + ["EpisodeSpec"]
+    assert [(t.method, t.seeds) for t in work[:6]] == [
+        ("mpcbuilder", [1, 2]),
+        ("mpcbuilder", [3, 4]),
+        ("mpcbuilder", [5]),
+        ("direct", [1, 2]),
+        ("direct", [3, 4]),
+        ("direct", [5]),
+    ]
+    assert work[6] is host[0]
+    with pytest.raises(ValueError, match="share"):
+        Batch((jax_specs[0], jax_specs[5]))  # two methods in one program
+    with pytest.raises(ValueError, match="at least one"):
+        tasks(jax_specs, 0)
 
 
 def test_command_line_episodes_and_engine():
