@@ -106,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="control steps (default 1000)")
     ap.add_argument("--samples", type=int, default=1024, help="MPPI's K (1024)")
     ap.add_argument("--schedule", choices=("gather", "select"), default="gather")
-    ap.add_argument("--chunk", type=int, default=8, help="iOCP episodes per solve (8)")
+    ap.add_argument(
+        "--chunk", type=int, default=None, help="iOCP episodes per solve (default: 8192 / K)"
+    )
     ap.add_argument("--recklessness", type=float, default=None)
     ap.add_argument("--out", type=Path, default=None, help="write episodes.jsonl here")
     ap.add_argument("--compare", type=Path, default=None, help="a highway-env run's out dir")

@@ -68,7 +68,9 @@ def host_rate(seeds: list[int], steps: int, trig: str = "xla") -> dict:
     }
 
 
-def graph_rate(seeds: list[int], steps: int, schedule: str, chunk: int, trig: str = "xla") -> dict:
+def graph_rate(
+    seeds: list[int], steps: int, schedule: str, chunk: int | None, trig: str = "xla"
+) -> dict:
     """One batch of ``len(seeds)`` in-graph episodes: compile, then a timed run."""
     config = HighwayConfig()
     settings = dataclasses.replace(loop_settings(config, "mpcbuilder"), n_steps=steps)
@@ -104,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--host-episodes", type=int, default=2)
     ap.add_argument("--schedules", nargs="+", default=["gather", "select"])
-    ap.add_argument("--chunk", type=int, default=8)
+    ap.add_argument(
+        "--chunk", type=int, default=None, help="iOCP episodes per solve (default: 8192 / K)"
+    )
     ap.add_argument(
         "--trig",
         nargs="+",

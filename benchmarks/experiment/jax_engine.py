@@ -66,7 +66,7 @@ class JaxEngine:
         config: HighwayConfig | None = None,
         steps: int | None = None,
         schedule: str = "gather",
-        chunk: int = 8,
+        chunk: int | None = None,
     ) -> None:
         self.config = config if config is not None else HighwayConfig()
         self.method = "mpcbuilder" if builder.use_switcher else "direct"

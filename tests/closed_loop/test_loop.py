@@ -21,6 +21,7 @@ from mpcbuilder.driving.closed_loop import (  # noqa: E402
 )
 from mpcbuilder.driving.closed_loop.control import (  # noqa: E402
     initial_solver_state,
+    slice_episodes,
     solve,
     solve_batch,
 )
@@ -167,3 +168,29 @@ def test_the_gather_schedule_is_the_select_schedule():
         assert np.asarray(out.mode).tolist() == np.asarray(out_sel.mode).tolist()
         np.testing.assert_allclose(np.asarray(u), np.asarray(u_sel), atol=1e-5)
         np.testing.assert_allclose(np.asarray(new.nominal), np.asarray(new_sel.nominal), atol=1e-5)
+
+
+def _gather_chunks(ctrl, p, tasks, states, chunk=None):
+    """The chunk sizes of the gather's while loops in ``solve_batch``'s program."""
+    jaxpr = jax.make_jaxpr(lambda p, t, s: solve_batch(ctrl, p, t, s, chunk))(p, tasks, states)
+    sizes = set()
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "while":
+            for inner in eqn.params["body_jaxpr"].eqns:
+                if inner.primitive.name == "dynamic_slice":
+                    sizes.add(inner.params["slice_sizes"])
+    return sizes
+
+
+def test_the_iocp_chunk_fills_one_slice_of_samples_by_default():
+    # 8192 samples a slice: 8 episodes at K = 1024, 2 at K = 4096, never fewer than 1
+    assert [slice_episodes(k) for k in (256, 1024, 4096, 8192, 16384)] == [32, 8, 2, 1, 1]
+    ctrl, p, tasks, states = _switching_batch()  # K = 256, B = 4: one chunk of all 4
+    assert _gather_chunks(ctrl, p, tasks, states) == {(4,)}
+    assert _gather_chunks(ctrl, p, tasks, states, chunk=1) == {(1,)}
+    big = controller(highway_builder(num_samples=4096))  # 2 per chunk, not 4
+    keys = [jax.random.key(s) for s in (1, 2, 3, 4)]
+    big_states = jax.tree.map(
+        lambda *x: jnp.stack(x), *[initial_solver_state(big, k) for k in keys]
+    )
+    assert _gather_chunks(big, p, tasks, big_states) == {(2,)}

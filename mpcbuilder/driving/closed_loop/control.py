@@ -16,6 +16,7 @@ superset structure instead: the target and the previous OCP have one structure, 
 episodes that solve either are one solve of the OCP each picked, vmapped over slices of
 :data:`SAMPLES_PER_SLICE` samples (a batch-wide vmap leaves the cache); only the
 episodes whose decision is the iOCP solve it, gathered in chunks of ``chunk`` episodes
+(by default as many as fill one slice, :data:`SAMPLES_PER_SLICE` samples)
 (a ``while_loop`` over as many chunks as there are such episodes; none, most steps).
 With ``abort_solves_keep``, the abort test's plan for keeping the origin lane is one more
 solve, scheduled alike: under :func:`solve` in every episode, under :func:`solve_batch`
@@ -53,7 +54,15 @@ from mpcbuilder.switch_step import (
 )
 from mpcbuilder.trajectory import as_previous_inputs
 
-__all__ = ["Controller", "controller", "initial_solver_state", "solve", "solve_batch"]
+__all__ = [
+    "SAMPLES_PER_SLICE",
+    "Controller",
+    "controller",
+    "initial_solver_state",
+    "slice_episodes",
+    "solve",
+    "solve_batch",
+]
 
 Array = Any
 
@@ -215,15 +224,22 @@ def _may_abort(tasks: BuilderTasks, feas: Any) -> Array:
 
 
 def solve_batch(
-    c: Controller, p: Perceived, tasks: BuilderTasks, state: MPPIState, chunk: int = 8
+    c: Controller,
+    p: Perceived,
+    tasks: BuilderTasks,
+    state: MPPIState,
+    chunk: int | None = None,
 ) -> tuple[Array, Outcome, MPPIState]:
     """:func:`solve` for a batch (leading axis B on ``p``, ``tasks``, ``state``), with the
     iOCP solved only where it was decided (see the module docstring).
 
     Args:
-      chunk: episodes per iOCP solve (static); a step with ``n`` iOCP episodes runs
-        ``ceil(n / chunk)`` of them.
+      chunk: episodes per iOCP solve (static; None: ``SAMPLES_PER_SLICE // K``, as the
+        main solve's slices, so a chunk stays in the cache at any K); a step with ``n``
+        iOCP episodes runs ``ceil(n / chunk)`` of them.
     """
+    if chunk is None:
+        chunk = slice_episodes(c.params.num_samples)
     if not c.use_switcher:
         return _sliced(lambda p, t, s: solve(c, p, t, s), (p, tasks, state), c.params.num_samples)
 
@@ -267,11 +283,16 @@ def solve_batch(
 SAMPLES_PER_SLICE = 8192
 
 
+def slice_episodes(num_samples: int) -> int:
+    """Episodes of ``num_samples`` samples each in one slice of :data:`SAMPLES_PER_SLICE`
+    samples (at least one): the main solve's slice and the iOCP's default chunk."""
+    return max(1, SAMPLES_PER_SLICE // num_samples)
+
+
 def _sliced(fn: Any, args: tuple, num_samples: int) -> Any:
-    """``jax.vmap(fn)(*args)``, computed ``SAMPLES_PER_SLICE // num_samples`` episodes at a
-    time (a ``lax.map`` over slices, each vmapped; the same per-episode function)."""
-    size = max(1, SAMPLES_PER_SLICE // num_samples)
-    return jax.lax.map(lambda a: fn(*a), args, batch_size=size)
+    """``jax.vmap(fn)(*args)``, computed :func:`slice_episodes` episodes at a time (a
+    ``lax.map`` over slices, each vmapped; the same per-episode function)."""
+    return jax.lax.map(lambda a: fn(*a), args, batch_size=slice_episodes(num_samples))
 
 
 def _gather(wanted: Array, fn: Any, args: tuple, out: Any, chunk: int) -> Any:

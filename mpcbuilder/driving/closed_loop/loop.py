@@ -374,7 +374,7 @@ def batch_step(
     controller: Controller,
     road: Road,
     c: Carry,
-    chunk: int = 8,
+    chunk: int | None = None,
 ) -> tuple[Carry, StepRecord]:
     """One control step of a batch of episodes (a leading axis on ``c``), the solves
     scheduled by :func:`~.control.solve_batch` (the iOCP only where it was decided)."""
@@ -392,7 +392,7 @@ def run_episodes(
     scenes: Scene,
     seeds: Array,
     schedule: str = "gather",
-    chunk: int = 8,
+    chunk: int | None = None,
 ) -> tuple[Carry, StepRecord, SceneRecord]:
     """B episodes to their end, as one program.
 
@@ -404,7 +404,8 @@ def run_episodes(
       schedule: ``"gather"`` (:func:`batch_step`: a ``lax.scan`` over steps of the whole
         batch, the iOCP solved only by the episodes that need it) or ``"select"``
         (:func:`episode_step` under ``vmap``: every episode computes every solve).
-      chunk: the gather schedule's iOCP chunk (static).
+      chunk: the gather schedule's iOCP chunk (static; None: as many episodes as fill
+        one slice of the main solve, :data:`~.control.SAMPLES_PER_SLICE` samples).
 
     Returns:
       ``(final carry, per-step records (B, n_steps, ...), final scene records)``, each
