@@ -6,7 +6,7 @@ so a pool worker compiles a run's program once (or loads it from the persistent 
 and runs batch after batch with it. The setup phase spawns the batch's scenes from
 highway-env and compiles; the episode phase runs the program and makes one JSONL row per
 episode, as the highway-env workers make theirs
-(:func:`~benchmarks.experiment.worker.episode_outcome`). The timing fields differ:
+(:func:`~benchmarks.experiment.rows.episode_outcome`). The timing fields differ:
 ``wall_s`` is the batch's wall time (compilation excluded) over its episodes,
 ``compile_s`` and ``setup_s`` are charged to the batch's first episode, and there are no
 per-step latencies (the program has no host steps).
@@ -20,7 +20,7 @@ from typing import Any
 
 from benchmarks.experiment.batches import Batch, group
 from benchmarks.experiment.conditions import EpisodeSpec
-from benchmarks.experiment.worker import episode_outcome
+from benchmarks.experiment.rows import episode_outcome
 
 __all__ = ["BatchWorker"]
 

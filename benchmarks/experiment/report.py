@@ -18,6 +18,7 @@ from typing import Any
 
 from benchmarks.experiment.aggregate import aggregate, group_rows
 from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, Condition, EpisodeSpec
+from benchmarks.experiment.lane_change_safety import unsafe_lane_changes
 from benchmarks.experiment.options_report import options_section
 from benchmarks.experiment.paper_tables import fig7, sweep_table, table2, table3
 from benchmarks.experiment.paper_values import PAPER
@@ -142,6 +143,7 @@ def render_report(
     out += all_metrics(aggs, conditions, failed)
     out += metric_choices(aggs, conditions)
     out += near_misses(aggs, conditions)
+    out += unsafe_lane_changes(groups, conditions)
     out += definitions(steps_label)
     out += episodes(groups, conditions)
     out += failed_episodes(groups, conditions)

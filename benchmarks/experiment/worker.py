@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.experiment.batches import Batch, Task
-from benchmarks.experiment.conditions import METHOD_NAMES, EpisodeSpec
+from benchmarks.experiment.conditions import EpisodeSpec
 from benchmarks.experiment.factories import (
     builder_key,
     make_adapter,
@@ -47,6 +47,7 @@ from benchmarks.experiment.factories import (
     make_planner,
     scenario_key,
 )
+from benchmarks.experiment.rows import episode_outcome, episode_row
 from benchmarks.experiment.settings import RunSettings
 
 __all__ = ["Worker", "prepare_spec", "run_spec"]
@@ -193,51 +194,6 @@ class Worker:
 
     def _row(self, spec: EpisodeSpec, outcome: dict[str, Any], setup_s: float) -> dict[str, Any]:
         return episode_row(spec, outcome, setup_s, self.ident, self.backend, self.settings.code)
-
-
-def episode_outcome(log: Any, lane_centers: Any, n_steps: int) -> dict[str, Any]:
-    """An episode log's outcome fields of its JSONL row (the metrics and the counts; the
-    caller adds its timing fields)."""
-    from mpcbuilder.driving.envs.metrics import summarize
-
-    lc = [
-        d
-        for d in log.decisions
-        if d.command in ("LANE_LEFT", "LANE_RIGHT") and not d.fallback and not d.continues
-    ]
-    return {
-        **summarize(log, lane_centers, n_steps),
-        "n_steps": n_steps,
-        "dt": log.dt,
-        "reckless_decisions": sum(bool(d.info.get("ignored_gap")) for d in lc),
-        "builder_stats": dict(log.builder_stats),
-    }
-
-
-def episode_row(
-    spec: EpisodeSpec,
-    outcome: dict[str, Any],
-    setup_s: float,
-    worker: str,
-    backend: str,
-    code: str,
-) -> dict[str, Any]:
-    """The JSONL row of a finished episode (see :mod:`~benchmarks.experiment.records`)."""
-    return {
-        "key": spec.key,
-        "condition": spec.condition,
-        "method_name": METHOD_NAMES[spec.method],
-        **outcome,
-        "seed": spec.seed,
-        "method": spec.method,
-        "max_steps": spec.max_steps,
-        "planner": spec.planner,
-        "builder": spec.builder,
-        "setup_s": setup_s,
-        "worker": worker,
-        "backend": backend,
-        "code": code,
-    }
 
 
 _WORKER: Worker | None = None
