@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=1024, help="MPPI's K (1024)")
     ap.add_argument("--schedule", choices=("gather", "select"), default="gather")
     ap.add_argument(
-        "--chunk", type=int, default=None, help="iOCP episodes per solve (default: 8192 / K)"
+        "--chunk", type=int, default=None, help="iOCP episodes per solve (default: iocp_chunk(K))"
     )
     ap.add_argument("--recklessness", type=float, default=None)
     ap.add_argument("--out", type=Path, default=None, help="write episodes.jsonl here")

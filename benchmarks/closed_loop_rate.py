@@ -3,6 +3,7 @@
     python -m benchmarks.closed_loop_rate                    # B = 1, 8, 32; 200 steps
     python -m benchmarks.closed_loop_rate --batches 30 --steps 1000 --host-episodes 2
     python -m benchmarks.closed_loop_rate --batches 32 --schedules gather --trig xla polynomial
+    python -m benchmarks.closed_loop_rate --batches 32 --schedules gather --chunk 1 8 --cpus first
 
 Runs, on this machine and in one process: LVLM-MPCBuilder episodes of the highway-env loop
 (:func:`run_episode`, the builder's per-structure compiled steps warmed up first, the seeds
@@ -107,7 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host-episodes", type=int, default=2)
     ap.add_argument("--schedules", nargs="+", default=["gather", "select"])
     ap.add_argument(
-        "--chunk", type=int, default=None, help="iOCP episodes per solve (default: 8192 / K)"
+        "--chunk",
+        type=int,
+        nargs="+",
+        default=[None],
+        help="the gather schedule's iOCP episodes per solve, each measured (default: the "
+        "library's, run_episodes(chunk=None))",
     )
     ap.add_argument(
         "--trig",
@@ -149,23 +155,28 @@ def main(argv: list[str] | None = None) -> int:
                 "x_same_trig": 1.0,
             }
         )
-    for trig in args.trig:
-        for schedule in args.schedules:
-            for b in args.batches:
-                seeds = list(range(100, 100 + b))
-                g = graph_rate(seeds, args.steps, schedule, args.chunk, trig)
-                eph = per_core_hour(g["s_per_step"])
-                rows.append(
-                    {
-                        "engine": f"jax/{schedule}",
-                        "trig": trig,
-                        "B": b,
-                        **g,
-                        "episodes_per_core_hour": eph,
-                        "x_highway_env": eph / today,
-                        "x_same_trig": eph / per_core_hour(hosts[trig]["s_per_step"]),
-                    }
-                )
+    graphs = [
+        (trig, schedule, b, chunk)
+        for trig in args.trig
+        for schedule in args.schedules
+        for b in args.batches
+        for chunk in (args.chunk if schedule == "gather" else [None])
+    ]
+    for trig, schedule, b, chunk in graphs:
+        seeds = list(range(100, 100 + b))
+        g = graph_rate(seeds, args.steps, schedule, chunk, trig)
+        eph = per_core_hour(g["s_per_step"])
+        rows.append(
+            {
+                "engine": f"jax/{schedule}" + (f", chunk {chunk}" if chunk is not None else ""),
+                "trig": trig,
+                "B": b,
+                **g,
+                "episodes_per_core_hour": eph,
+                "x_highway_env": eph / today,
+                "x_same_trig": eph / per_core_hour(hosts[trig]["s_per_step"]),
+            }
+        )
     print(f"machine: {cores} cores; jax {jax.__version__}; {args.steps} steps per episode run")
     head = "| engine | trig | B | ms per episode-step | episodes per core-hour (50 s) |"
     head += " × today's highway-env loop | × highway-env, same trig |"

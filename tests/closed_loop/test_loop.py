@@ -21,6 +21,7 @@ from mpcbuilder.driving.closed_loop import (  # noqa: E402
 )
 from mpcbuilder.driving.closed_loop.control import (  # noqa: E402
     initial_solver_state,
+    iocp_chunk,
     slice_episodes,
     solve,
     solve_batch,
@@ -182,15 +183,13 @@ def _gather_chunks(ctrl, p, tasks, states, chunk=None):
     return sizes
 
 
-def test_the_iocp_chunk_fills_one_slice_of_samples_by_default():
+def test_the_iocp_chunk_default_is_two_on_a_cpu_and_one_slice_elsewhere():
     # 8192 samples a slice: 8 episodes at K = 1024, 2 at K = 4096, never fewer than 1
     assert [slice_episodes(k) for k in (256, 1024, 4096, 8192, 16384)] == [32, 8, 2, 1, 1]
-    ctrl, p, tasks, states = _switching_batch()  # K = 256, B = 4: one chunk of all 4
-    assert _gather_chunks(ctrl, p, tasks, states) == {(4,)}
-    assert _gather_chunks(ctrl, p, tasks, states, chunk=1) == {(1,)}
-    big = controller(highway_builder(num_samples=4096))  # 2 per chunk, not 4
-    keys = [jax.random.key(s) for s in (1, 2, 3, 4)]
-    big_states = jax.tree.map(
-        lambda *x: jnp.stack(x), *[initial_solver_state(big, k) for k in keys]
-    )
-    assert _gather_chunks(big, p, tasks, big_states) == {(2,)}
+    assert [iocp_chunk(k, "gpu") for k in (1024, 4096)] == [8, 2]
+    assert iocp_chunk(1024, "cpu") == 2 and iocp_chunk(4096, "cpu") == 2
+    ctrl, p, tasks, states = _switching_batch()  # B = 4, K = 256: 2 on a CPU, else all 4
+    default = (2,) if jax.default_backend() == "cpu" else (4,)
+    assert _gather_chunks(ctrl, p, tasks, states) == {default}
+    assert _gather_chunks(ctrl, p, tasks, states, chunk=4) == {(4,)}
+    assert _gather_chunks(ctrl, p, tasks, states, chunk=9) == {(4,)}  # at most the batch

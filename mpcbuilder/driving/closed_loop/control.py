@@ -16,8 +16,8 @@ superset structure instead: the target and the previous OCP have one structure, 
 episodes that solve either are one solve of the OCP each picked, vmapped over slices of
 :data:`SAMPLES_PER_SLICE` samples (a batch-wide vmap leaves the cache); only the
 episodes whose decision is the iOCP solve it, gathered in chunks of ``chunk`` episodes
-(by default as many as fill one slice, :data:`SAMPLES_PER_SLICE` samples)
-(a ``while_loop`` over as many chunks as there are such episodes; none, most steps).
+(:func:`iocp_chunk`; a ``while_loop`` over as many chunks as there are such episodes: in
+the paper's experiment at B = 31, 83 % of the steps had one or more, 1.56 on average).
 With ``abort_solves_keep``, the abort test's plan for keeping the origin lane is one more
 solve, scheduled alike: under :func:`solve` in every episode, under :func:`solve_batch`
 only in those whose lane change in progress failed its check. Both give each episode
@@ -55,10 +55,12 @@ from mpcbuilder.switch_step import (
 from mpcbuilder.trajectory import as_previous_inputs
 
 __all__ = [
+    "CPU_IOCP_CHUNK",
     "SAMPLES_PER_SLICE",
     "Controller",
     "controller",
     "initial_solver_state",
+    "iocp_chunk",
     "slice_episodes",
     "solve",
     "solve_batch",
@@ -234,12 +236,11 @@ def solve_batch(
     iOCP solved only where it was decided (see the module docstring).
 
     Args:
-      chunk: episodes per iOCP solve (static; None: ``SAMPLES_PER_SLICE // K``, as the
-        main solve's slices, so a chunk stays in the cache at any K); a step with ``n``
-        iOCP episodes runs ``ceil(n / chunk)`` of them.
+      chunk: episodes per iOCP solve (static; None: :func:`iocp_chunk`); a step with
+        ``n`` iOCP episodes runs ``ceil(n / chunk)`` of them.
     """
     if chunk is None:
-        chunk = slice_episodes(c.params.num_samples)
+        chunk = iocp_chunk(c.params.num_samples)
     if not c.use_switcher:
         return _sliced(lambda p, t, s: solve(c, p, t, s), (p, tasks, state), c.params.num_samples)
 
@@ -285,8 +286,32 @@ SAMPLES_PER_SLICE = 8192
 
 def slice_episodes(num_samples: int) -> int:
     """Episodes of ``num_samples`` samples each in one slice of :data:`SAMPLES_PER_SLICE`
-    samples (at least one): the main solve's slice and the iOCP's default chunk."""
+    samples (at least one): the main solve's slice."""
     return max(1, SAMPLES_PER_SLICE // num_samples)
+
+
+#: The iOCP chunk on a CPU. Why: on a core a chunk's episodes cost about what they would
+#: cost one by one, so padding is waste, and a step has few iOCP episodes; but one episode
+#: per iteration pays the loop's gathers and an unvectorised solve each time. Measured on
+#: one core of the 2-core AMD CI machine class, B = 32, K = 1024, 1000-step episodes
+#: (``python -m benchmarks.closed_loop_rate --batches 32 --schedules gather --chunk 1 2 8
+#: --steps 1000 --cpus first``, then ``--chunk 2 3 4``): 5.03, 4.66 and 5.83 ms per
+#: episode-step for chunks of 1, 2 and 8; 4.72, 4.75 and 5.32 for 2, 3 and 4.
+CPU_IOCP_CHUNK = 2
+
+
+def iocp_chunk(num_samples: int, backend: str | None = None) -> int:
+    """The iOCP gather's default chunk: :data:`CPU_IOCP_CHUNK` on a CPU; on another backend
+    (where a wider vmap is nearly free) as many episodes as fill one slice of the main
+    solve, :func:`slice_episodes` (not measured: no GPU was at hand).
+
+    Args:
+      num_samples: MPPI's K.
+      backend: ``"cpu"``, ``"gpu"``, ... (default: JAX's default backend).
+    """
+    if (backend or jax.default_backend()) == "cpu":
+        return CPU_IOCP_CHUNK
+    return slice_episodes(num_samples)
 
 
 def _sliced(fn: Any, args: tuple, num_samples: int) -> Any:

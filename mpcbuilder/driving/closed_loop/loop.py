@@ -404,8 +404,8 @@ def run_episodes(
       schedule: ``"gather"`` (:func:`batch_step`: a ``lax.scan`` over steps of the whole
         batch, the iOCP solved only by the episodes that need it) or ``"select"``
         (:func:`episode_step` under ``vmap``: every episode computes every solve).
-      chunk: the gather schedule's iOCP chunk (static; None: as many episodes as fill
-        one slice of the main solve, :data:`~.control.SAMPLES_PER_SLICE` samples).
+      chunk: the gather schedule's iOCP chunk (static; None:
+        :func:`~.control.iocp_chunk`).
 
     Returns:
       ``(final carry, per-step records (B, n_steps, ...), final scene records)``, each
