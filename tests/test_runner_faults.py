@@ -20,8 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # benchmarks/ is not an installed package
 
+from benchmarks.experiment.attempts import Ledger  # noqa: E402
+from benchmarks.experiment.batches import Batch  # noqa: E402
 from benchmarks.experiment.faults import HOOK, fault_batch, fault_spec  # noqa: E402
-from benchmarks.experiment.records import load_records  # noqa: E402
+from benchmarks.experiment.records import Appender, load_records  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_experiment  # noqa: E402
 
 FAULTS = {  # seed -> what the episode does
@@ -144,6 +146,25 @@ def test_a_batch_of_in_graph_episodes_is_retried_and_recorded_as_a_whole(tmp_pat
     assert result.retried == 4 and result.ran == 2 and len(result.failed) == 2
     # A batch's limit is the episode's times its episodes: 3 s here, two attempts each.
     assert 6.0 < wall < 60
+
+
+def test_a_batch_episode_the_program_could_not_finish_is_recorded_at_once(tmp_path):
+    # A non-finite control is the program's own deterministic outcome: no retry, even
+    # with attempts left; the other episodes of the batch keep their rows.
+    a, b = fault_batch({41: "ok", 42: "ok"}, tmp_path)
+    jsonl = tmp_path / "episodes.jsonl"
+    rows, failures = [], []
+    with Appender(jsonl) as out:
+        ledger = Ledger(out, _settings(5.0), "pool", rows.append, lambda s, r: failures.append(r))
+        batch = Batch((a, b))
+        ledger.start(batch)
+        row = {"key": a.key, "seed": 41, "success": True}
+        ledger.finished(batch, [("row", row), ("error", "error: non-finite control", "")])
+    assert [r["seed"] for r in rows] == [41] and rows[0]["attempts"] == 1
+    assert [(f["seed"], f["reason"], f["attempts"]) for f in failures] == [
+        (42, "error: non-finite control", 1)
+    ]
+    assert ledger.retried == 0 and len(_lines(jsonl)) == 2
 
 
 def test_settings_reject_nonsense():
