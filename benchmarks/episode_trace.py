@@ -18,9 +18,12 @@ builder and offline planner; ``--condition`` names one of its conditions) and wr
   it (centre-to-centre gap, speed) with the safety distance ``d_safe(v)`` for a leader at
   constant speed and for one braking at ``--leader-decel``;
 - ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, the
-  acceleration and MPPI's ESS, with the switcher's iOCP steps shaded.
+  acceleration and MPPI's ESS, with the switcher's iOCP steps shaded;
+- with ``--gif SECONDS``, ``trace_<seed>_<condition>.gif``: highway-env's view of the
+  episode's last SECONDS (the whole episode if shorter), with MPPI's predicted path
+  coloured by the switcher's state and its task, at real time.
 
-The GIF of the same episode: ``python examples/highway_demo.py --seed SEED``.
+    python -m benchmarks.episode_trace --seed 1845 --steps 120 --gif 6
 """
 
 from __future__ import annotations
@@ -130,14 +133,15 @@ def trace_episode(
     steps: int | None = None,
     leader_decel: float = 4.0,
     min_ess: float | None = None,
+    frames: Any = None,
 ) -> tuple[list[dict[str, Any]], Any]:
     """Run one episode of the experiment with the trace hook: ``(rows, EpisodeLog)``.
 
     ``min_ess`` replaces the condition's MPPI effective-sample-size floor (a fraction of
-    K) when given: the same episode with the weights kept from collapsing.
+    K) when given: the same episode with the weights kept from collapsing. ``frames``, a
+    :class:`~mpcbuilder.driving.envs.render.FrameRecorder`, renders the episode too
+    (rendering reads the simulator's state and does not change it).
     """
-    import dataclasses
-
     from benchmarks.experiment.conditions import CONDITIONS, episode_specs
     from benchmarks.experiment.factories import make_adapter, make_builder, make_planner
     from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
@@ -151,14 +155,25 @@ def trace_episode(
         cond = dataclasses.replace(cond, min_ess=min_ess)
     (spec,) = episode_specs([cond], [seed], methods=(method,), max_steps=steps)
     adapter, builder = make_adapter(spec), make_builder(spec)
+    if frames is not None and not adapter.config.render:
+        from mpcbuilder.driving.envs.highway import HighwayAdapter
+
+        adapter.close()
+        adapter = HighwayAdapter(dataclasses.replace(adapter.config, render=True))
     hook = LeaderTrace(builder, leader_decel)
+
+    def on_step(*args: Any) -> None:
+        hook(*args)
+        if frames is not None:
+            frames(*args)
+
     log = run_episode(
         adapter,
         make_planner(spec),
         builder,
         LoopConfig(method=method, max_steps=steps),
         seed=seed,
-        on_step=hook,
+        on_step=on_step,
     )
     adapter.close()
     return hook.rows, log
@@ -234,15 +249,36 @@ def main(argv: Sequence[str] | None = None) -> None:
         default=None,
         help="MPPI's ESS floor as a fraction of K, replacing the condition's (default: its own)",
     )
+    p.add_argument(
+        "--gif",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="also write highway-env's view of the episode's last SECONDS as a GIF",
+    )
+    p.add_argument(
+        "--frame-every", type=int, default=2, help="--gif: render every n-th control step (2)"
+    )
     p.add_argument("--out", type=Path, default=Path("runs/trace"))
     args = p.parse_args(argv)
+    if args.gif is not None and args.gif <= 0:
+        p.error("--gif must be > 0 seconds")
+    if args.frame_every < 1:
+        p.error("--frame-every must be >= 1")
     if args.leader_decel < 0:
         p.error("--leader-decel must be >= 0")
     if args.min_ess is not None and not 0.0 <= args.min_ess <= 1.0:
         p.error("--min-ess must be in [0, 1]")
     args.out.mkdir(parents=True, exist_ok=True)
+    frames = None
+    if args.gif is not None:
+        from mpcbuilder.driving.envs.render import FrameRecorder
+
+        # 20 control steps per second (dt = 0.05 s, the experiment's)
+        keep = max(1, round(args.gif * 20 / args.frame_every))
+        frames = FrameRecorder(every=args.frame_every, keep=keep)
     rows, log = trace_episode(
-        args.seed, args.condition, args.method, args.steps, args.leader_decel, args.min_ess
+        args.seed, args.condition, args.method, args.steps, args.leader_decel, args.min_ess, frames
     )
     end = "collision" if log.crashed else "off-road" if log.offroad else "no collision"
     floor = "" if args.min_ess is None else f"_ess{args.min_ess:g}"
@@ -255,6 +291,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(title)
     print(f"  {write_csv(rows, args.out / f'{stem}.csv')}")
     print(f"  {plot_trace(rows, args.out / f'{stem}.png', title, args.leader_decel)}")
+    if frames is not None:
+        print(f"  {frames.write(args.out / f'{stem}.gif', dt=0.05)}")
 
 
 if __name__ == "__main__":

@@ -213,7 +213,7 @@ def _run(args, adapter, planner, out, render, vision) -> list[dict]:
     from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
     from mpcbuilder.driving.envs.highway_setup import highway_builder
     from mpcbuilder.driving.envs.metrics import jsonable, summarize
-    from mpcbuilder.driving.envs.render import annotate, plot_episode, write_animation
+    from mpcbuilder.driving.envs.render import FrameRecorder, plot_episode
 
     builder = highway_builder(num_samples=args.samples)
     if args.warmup and not args.no_warmup:
@@ -229,29 +229,7 @@ def _run(args, adapter, planner, out, render, vision) -> list[dict]:
     summaries = []
     for ep in range(args.episodes):
         seed = args.seed + ep
-        frames: list[np.ndarray] = []
-
-        def on_step(adapter, obs, report, log, frames=frames):
-            k = len(log.u)
-            if not render or report is None or (k - 1) % args.frame_every:
-                return
-            last = log.decisions[-1] if log.decisions else None
-            lines = [
-                f"{report.status.value.upper()}"
-                + (f"  iOCP step {report.iocp_steps}" if report.iocp_steps else ""),
-                f"t={obs.time:5.2f}s  v={obs.ego[3]:5.2f} m/s  lane {obs.ego_lane}",
-                f"command {log.command[-1]}  task: {report.task.describe()}",
-                f"target: {report.target.describe()}",
-            ]
-            if report.violation is not None:
-                lines.append(report.violation.describe()[:52])
-            if last is not None and last.rationale:
-                lines.append(last.rationale[:52])
-            frame = adapter.render()
-            # The path was predicted from the state before this step; the frame is after it.
-            frames.append(
-                annotate(frame, adapter.pixel_transform(), report.path, lines, report.status.value)
-            )
+        frames = FrameRecorder(every=args.frame_every)
 
         with tqdm(total=n_steps, desc=f"episode seed {seed}", unit="step", leave=True) as bar:
             log = run_episode(
@@ -260,7 +238,7 @@ def _run(args, adapter, planner, out, render, vision) -> list[dict]:
                 builder,
                 LoopConfig(method="mpcbuilder", max_steps=n_steps, image_for_planner=vision),
                 seed=seed,
-                on_step=on_step,
+                on_step=frames if render else None,
                 progress=lambda k: bar.update(k - bar.n),
             )
         lanes = np.asarray([4.0 * i for i in range(adapter.config.lanes)])
@@ -278,8 +256,8 @@ def _run(args, adapter, planner, out, render, vision) -> list[dict]:
             stem.with_suffix(".png"),
             title=f"LVLM-MPCBuilder, seed {seed}, planner {args.planner}",
         )
-        if frames:
-            anim = write_animation(frames, stem.with_suffix(".gif"), fps=20.0 / args.frame_every)
+        anim = frames.write(stem.with_suffix(".gif"), dt=adapter.dt)
+        if anim is not None:
             print(f"  animation: {anim}")
         lat, m = summary["controller_latency_ms"], summary
         print(

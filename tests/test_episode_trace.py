@@ -12,8 +12,16 @@ pytest.importorskip("highway_env")
 from benchmarks import episode_trace  # noqa: E402
 
 
-def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
-    episode_trace.main(["--seed", "1085", "--steps", "60", "--out", str(tmp_path)])
+@pytest.fixture(scope="module")
+def seed_1085(tmp_path_factory):
+    """Seed 1085's first 60 steps, traced, without rendering."""
+    out = tmp_path_factory.mktemp("plain")
+    episode_trace.main(["--seed", "1085", "--steps", "60", "--out", str(out)])
+    return out
+
+
+def test_trace_records_the_acc_leader_and_both_safety_distances(seed_1085):
+    tmp_path = seed_1085
     rows = list(csv.DictReader(open(tmp_path / "trace_1085_main.csv")))
     assert (tmp_path / "trace_1085_main.png").stat().st_size > 10_000
     assert len(rows) == 60 and list(rows[0]) == list(episode_trace.COLUMNS)
@@ -33,6 +41,26 @@ def test_trace_records_the_acc_leader_and_both_safety_distances(tmp_path):
     )
     ess = np.array([float(r["ess"]) for r in rows])  # MPPI with K = 1024 samples
     assert np.all((ess >= 1.0) & (ess <= 1024.0)) and np.ptp(ess) > 0
+
+
+def test_the_gif_shows_the_last_seconds_and_leaves_the_episode_as_it_was(seed_1085, tmp_path):
+    """--gif 1 with every 2nd step rendered keeps the last 20 / 2 = 10 of the 30 frames
+    (steps 0, 2, .., 58), and the rendered episode is the same, row for row."""
+    from PIL import Image
+
+    argv = ["--seed", "1085", "--steps", "60", "--gif", "1", "--out", str(tmp_path)]
+    episode_trace.main(argv)
+    plain = (seed_1085 / "trace_1085_main.csv").read_text()
+    assert (tmp_path / "trace_1085_main.csv").read_text() == plain
+    gif = Image.open(tmp_path / "trace_1085_main.gif")
+    assert gif.n_frames == 10
+    assert gif.info["duration"] == pytest.approx(100, abs=1)  # 2 steps of 50 ms: real time
+    frames = []
+    for i in range(gif.n_frames):
+        gif.seek(i)
+        frames.append(np.asarray(gif.convert("RGB"), dtype=np.int16))
+    # the traffic moves past the ego from frame to frame
+    assert all(np.abs(a - b).mean() > 0.1 for a, b in zip(frames[:-1], frames[1:], strict=True))
 
 
 def test_the_abort_test_and_the_ess_floor_are_traced(tmp_path):
@@ -58,5 +86,9 @@ def test_trace_refuses_what_it_cannot_trace():
         episode_trace.main(["--seed", "1", "--leader-decel", "-1"])
     with pytest.raises(SystemExit):
         episode_trace.main(["--seed", "1", "--min-ess", "2"])
+    with pytest.raises(SystemExit):
+        episode_trace.main(["--seed", "1", "--gif", "0"])
+    with pytest.raises(SystemExit):
+        episode_trace.main(["--seed", "1", "--gif", "2", "--frame-every", "0"])
     with pytest.raises(ValueError, match="min_ess must be in"):
         episode_trace.trace_episode(1, min_ess=-0.1)

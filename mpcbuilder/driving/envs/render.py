@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +40,66 @@ def annotate(
     for i, text in enumerate(lines):
         draw.text((8, top + 3 + 12 * i), text, fill=colour if i == 0 else (255, 255, 255))
     return np.asarray(img)
+
+
+def frame_lines(obs: Any, report: Any, log: EpisodeLog) -> list[str]:
+    """A frame's text box: the switcher's status (and iOCP count), time, speed and lane,
+    the command and task, the target, the violated constraint and the planner's reason."""
+    last = log.decisions[-1] if log.decisions else None
+    lines = [
+        f"{report.status.value.upper()}"
+        + (f"  iOCP step {report.iocp_steps}" if report.iocp_steps else ""),
+        f"t={obs.time:5.2f}s  v={obs.ego[3]:5.2f} m/s  lane {obs.ego_lane}",
+        f"command {log.command[-1]}  task: {report.task.describe()}",
+        f"target: {report.target.describe()}",
+    ]
+    if report.violation is not None:
+        lines.append(report.violation.describe()[:52])
+    if last is not None and last.rationale:
+        lines.append(last.rationale[:52])
+    return lines
+
+
+class FrameRecorder:
+    """An ``on_step`` hook of :func:`~mpcbuilder.driving.envs.episode.run_episode` that
+    renders every ``every``-th control step, annotated (:func:`annotate`).
+
+    Args:
+      every: render every n-th control step.
+      keep: keep only the last ``keep`` frames (None: all), so that the end of a long
+        episode (a collision) can be recorded without holding every frame.
+
+    The adapter must render (``HighwayConfig(render=True)``).
+    """
+
+    def __init__(self, every: int = 2, keep: int | None = None):
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        if keep is not None and keep < 1:
+            raise ValueError(f"keep must be >= 1 or None, got {keep}")
+        self.every = every
+        self.frames: deque[np.ndarray] = deque(maxlen=keep)
+
+    def __call__(self, adapter: Any, obs: Any, report: Any, log: EpisodeLog) -> None:
+        if report is None or (len(log.u) - 1) % self.every:
+            return
+        # The path was predicted from the state before this step; the frame is after it.
+        self.frames.append(
+            annotate(
+                adapter.render(),
+                adapter.pixel_transform(),
+                report.path,
+                frame_lines(obs, report, log),
+                report.status.value,
+            )
+        )
+
+    def write(self, path: Path, dt: float) -> Path | None:
+        """Write the frames kept as an animation at real time (control period ``dt``);
+        None when there are none."""
+        if not self.frames:
+            return None
+        return write_animation(list(self.frames), path, fps=1.0 / (dt * self.every))
 
 
 def write_animation(frames: Sequence[np.ndarray], path: Path, fps: float) -> Path:
