@@ -59,6 +59,8 @@ nav:
       - Benchmarks: benchmarks.md
       - The paper's experiment: experiment.md
       - "The experiment's report (780 episodes)": results/paper_table.md
+      - The safety claim at scale: at_scale.md
+      - "The at-scale report (896 seeds)": results/scale_896.md
       - The local language model: local_llm.md
       - A warm second start: compile_cache.md
   - Design notes:

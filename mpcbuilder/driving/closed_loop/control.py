@@ -80,8 +80,9 @@ class Controller:
       rho: the switcher's iOCP weights as its compiled step takes them (the pair, or a
         mapping with the options).
       n_max: the iOCP step limit.
-      use_switcher, lesser_evil, include_target_cost, abort_solves_keep,
-        abort_only_for_target_lane: the builder's settings (static).
+      use_switcher, lesser_evil: the builder's switching settings (static).
+      include_target_cost, abort_solves_keep: the builder's settings (static).
+      abort_only_for_target_lane: the builder's setting of that name (static).
     """
 
     templates: Templates
