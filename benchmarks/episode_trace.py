@@ -274,9 +274,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.gif is not None:
         from mpcbuilder.driving.envs.render import FrameRecorder
 
-        # 20 control steps per second (dt = 0.05 s, the experiment's)
-        keep = max(1, round(args.gif * 20 / args.frame_every))
-        frames = FrameRecorder(every=args.frame_every, keep=keep)
+        frames = FrameRecorder(every=args.frame_every, last_seconds=args.gif)
     rows, log = trace_episode(
         args.seed, args.condition, args.method, args.steps, args.leader_decel, args.min_ess, frames
     )
@@ -292,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"  {write_csv(rows, args.out / f'{stem}.csv')}")
     print(f"  {plot_trace(rows, args.out / f'{stem}.png', title, args.leader_decel)}")
     if frames is not None:
-        print(f"  {frames.write(args.out / f'{stem}.gif', dt=0.05)}")
+        print(f"  {frames.write(args.out / f'{stem}.gif')}")
 
 
 if __name__ == "__main__":

@@ -256,7 +256,7 @@ def _run(args, adapter, planner, out, render, vision) -> list[dict]:
             stem.with_suffix(".png"),
             title=f"LVLM-MPCBuilder, seed {seed}, planner {args.planner}",
         )
-        anim = frames.write(stem.with_suffix(".gif"), dt=adapter.dt)
+        anim = frames.write(stem.with_suffix(".gif"))
         if anim is not None:
             print(f"  animation: {anim}")
         lat, m = summary["controller_latency_ms"], summary

@@ -66,21 +66,30 @@ class FrameRecorder:
 
     Args:
       every: render every n-th control step.
-      keep: keep only the last ``keep`` frames (None: all), so that the end of a long
-        episode (a collision) can be recorded without holding every frame.
+      last_seconds: keep only the frames of the episode's last ``last_seconds`` (None:
+        all), so that the end of a long episode (a collision) is recorded without
+        holding every frame.
 
-    The adapter must render (``HighwayConfig(render=True)``).
+    The adapter must render (``HighwayConfig(render=True)``); its control period sets
+    how many frames ``last_seconds`` keeps and the animation's frame rate.
     """
 
-    def __init__(self, every: int = 2, keep: int | None = None):
+    def __init__(self, every: int = 2, last_seconds: float | None = None):
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
-        if keep is not None and keep < 1:
-            raise ValueError(f"keep must be >= 1 or None, got {keep}")
+        if last_seconds is not None and not last_seconds > 0:
+            raise ValueError(f"last_seconds must be > 0 or None, got {last_seconds}")
         self.every = every
-        self.frames: deque[np.ndarray] = deque(maxlen=keep)
+        self.last_seconds = last_seconds
+        self.dt: float | None = None  # the adapter's, at the first step
+        self.frames: deque[np.ndarray] = deque()
 
     def __call__(self, adapter: Any, obs: Any, report: Any, log: EpisodeLog) -> None:
+        if self.dt is None:
+            self.dt = adapter.dt
+            if self.last_seconds is not None:
+                keep = max(1, round(self.last_seconds / (self.dt * self.every)))
+                self.frames = deque(self.frames, maxlen=keep)
         if report is None or (len(log.u) - 1) % self.every:
             return
         # The path was predicted from the state before this step; the frame is after it.
@@ -94,12 +103,11 @@ class FrameRecorder:
             )
         )
 
-    def write(self, path: Path, dt: float) -> Path | None:
-        """Write the frames kept as an animation at real time (control period ``dt``);
-        None when there are none."""
-        if not self.frames:
+    def write(self, path: Path) -> Path | None:
+        """Write the frames kept as an animation at real time; None when there are none."""
+        if not self.frames or self.dt is None:
             return None
-        return write_animation(list(self.frames), path, fps=1.0 / (dt * self.every))
+        return write_animation(list(self.frames), path, fps=1.0 / (self.dt * self.every))
 
 
 def write_animation(frames: Sequence[np.ndarray], path: Path, fps: float) -> Path:
