@@ -474,23 +474,26 @@ def test_controller_options_reach_the_builder_only_where_set():
     from benchmarks.experiment.factories import make_builder
 
     main = {s.method: s for s in episode_specs([CONDITIONS["main"]], [100])}
-    for name, field, value in (
-        ("braking_leader", "leader_decel", 4.0),
-        ("ess_floor", "min_ess", 0.01),
-    ):
-        specs = episode_specs([CONDITIONS[name]], [100])
-        assert [s.method for s in specs] == ["mpcbuilder", "direct"]
-        for s in specs:
-            assert s.builder[field] == value and s.key != main[s.method].key
-            assert field not in main[s.method].builder  # earlier rows keep their keys
-    b = make_builder(episode_specs([CONDITIONS["braking_leader"]], [100])[1])
-    assert float(b.assigner.adaptive_cruise.leader_decel) == 4.0
-    assert (
-        b.assigner.engage_at_safe_distance
-        and "engage_at_safe_distance" not in main["direct"].builder
-    )
-    paper = make_builder(main["direct"]).assigner
+    specs = episode_specs([CONDITIONS["ess_floor"]], [100])
+    assert [s.method for s in specs] == ["mpcbuilder", "direct"]
+    for s in specs:
+        assert s.builder["min_ess"] == 0.01 and s.key != main[s.method].key
+        assert "min_ess" not in main[s.method].builder  # earlier rows keep their keys
+    # The braking-leader ACC is the default: its named condition shares main's episodes,
+    # and Table I's constant-speed leader is the literal part, keyed as the rows that ran
+    # it before the default changed (no leader_decel in the key).
+    for s in episode_specs([CONDITIONS["braking_leader"]], [100]):
+        assert s.key == main[s.method].key
+        assert s.builder["leader_decel"] == 4.0 and s.builder["engage_at_safe_distance"]
+    b = make_builder(main["direct"]).assigner
+    assert float(b.adaptive_cruise.leader_decel) == 4.0 and b.engage_at_safe_distance
+    (paper_spec,) = episode_specs([literal_part_condition("braking_leader")], [100])
+    assert "leader_decel" not in paper_spec.builder
+    assert "engage_at_safe_distance" not in paper_spec.builder
+    paper = make_builder(paper_spec).assigner
     assert float(paper.adaptive_cruise.leader_decel) == 0.0 and not paper.engage_at_safe_distance
+    for s in episode_specs([CONDITIONS["literal"]], [100]):
+        assert "leader_decel" not in s.builder  # Table I as written: the paper's ACC
     b = make_builder(episode_specs([CONDITIONS["ess_floor"]], [100])[0])
     assert float(b.solver.params.min_ess) == pytest.approx(0.01) and b.solver.params.ess_floor
     args = paper_table.parse_args(["--braking-leader", "--ess-floor"])

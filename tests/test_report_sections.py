@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from benchmarks.experiment.aggregate import optional_total, worst
-from benchmarks.experiment.conditions import CONDITIONS
+from benchmarks.experiment.conditions import CONDITIONS, literal_part_condition
 from benchmarks.experiment.sections import metric_choices, near_misses
 
 ROWS = [  # three episodes; None is how the JSONL writes inf
@@ -68,12 +68,17 @@ def test_options_are_compared_with_main_seed_by_seed():
     braking = [_episode(1, False, 880.0), _episode(2, False, 910.0), _episode(3, True, 300.0)]
     groups = {
         ("main", "mpcbuilder"): {"rows": main},
-        ("braking_leader", "mpcbuilder"): {"rows": braking + [_episode(4, True, 0.0)]},
+        ("measured_braking", "mpcbuilder"): {"rows": braking + [_episode(4, True, 0.0)]},
     }
-    conditions = [CONDITIONS[c] for c in ("main", "no_iocp", "braking_leader", "ess_floor")]
-    assert [c.name for c in option_conditions(conditions)] == ["braking_leader", "ess_floor"]
-    reach_only = dataclasses.replace(CONDITIONS["main"], name="reach", engage_at_safe_distance=True)
-    assert option_conditions([reach_only]) == [reach_only]
+    names = ("main", "no_iocp", "literal", "braking_leader", "measured_braking", "ess_floor")
+    conditions = [CONDITIONS[c] for c in names]
+    # braking_leader is main's ACC by name; literal changes more than an option
+    assert [c.name for c in option_conditions(conditions)] == ["measured_braking", "ess_floor"]
+    reach_only = dataclasses.replace(
+        CONDITIONS["main"], name="reach", engage_at_safe_distance=False
+    )
+    paper_acc = literal_part_condition("braking_leader")
+    assert option_conditions([reach_only, paper_acc]) == [reach_only, paper_acc]
     lines = options_section(groups, conditions)
     # seeds 1..3 only (seed 4 has no main episode); seed 1's collision gone, seed 3's new;
     # 1 unsafe of 6 executed: Wilson's upper bound (1/6 + z^2/12 + z sqrt(5/216 + z^2/144))
@@ -83,7 +88,7 @@ def test_options_are_compared_with_main_seed_by_seed():
     cells = [c.strip() for c in table_row.strip("|").split("|")]
     assert cells[:7] == [
         "LVLM-MPCBuilder",
-        "`braking_leader`",
+        "`measured_braking`",
         "3",
         "1 → 1",
         "1 / 1",

@@ -92,9 +92,12 @@ class Condition:
         planner sees the verdicts (beyond the paper; LVLM-MPCBuilder only).
       leader_decel: the ACC's safety distance allows for the leader braking this hard
         [m/s^2] (:class:`~mpcbuilder.primitives.AdaptiveCruise`; 0: a constant-speed
-        leader, as the tuned configuration has it).
+        leader, as Table I has it). None: the builder's default for ``literal``
+        (:func:`~mpcbuilder.driving.envs.highway_setup.highway_assigner`: 4 m/s^2, 0 with
+        the ``braking_leader`` part literal).
       engage_at_safe_distance: the ACC takes over once its safety distance reaches the
         leader (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at ``2 d_ref``).
+        None: the builder's default for ``literal``, like ``leader_decel``.
       predict_leader_braking: the ACC predicts its leader at the leader's measured braking
         (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
       min_ess: MPPI's effective-sample-size floor, a fraction of K (0: none).
@@ -115,8 +118,8 @@ class Condition:
     feasibility_menu: bool = False
     lesser_evil: bool = True
     ego_target_speed: float | None = None
-    leader_decel: float = 0.0
-    engage_at_safe_distance: bool = False
+    leader_decel: float | None = None
+    engage_at_safe_distance: bool | None = None
     predict_leader_braking: bool = False
     min_ess: float = 0.0
     abort_solves_keep: bool = False
@@ -167,14 +170,16 @@ ALGORITHM2 = Condition(
     lesser_evil=False,
 )
 
-#: Beyond the paper: the ACC's safety distance allows for a leader that brakes as hard as
-#: the ego is assumed to (4 m/s^2), instead of one at constant speed, and the ACC takes
-#: over as soon as that distance reaches the leader. The rear-end collisions found at scale
-#: were behind leaders braking from ~18 to ~5 m/s (docs/design/closed_loop.md).
+#: The tuned ACC, named: since the builder's default became this ACC (a leader that may
+#: brake as hard as the ego is assumed to, 4 m/s^2, and an ACC that takes over as soon as
+#: that distance reaches the leader), it is ``main``, and its episodes share main's keys.
+#: Kept so that the commands of the measurements that chose it still run (the rear-end
+#: collisions found at scale were behind leaders braking from ~18 to ~5 m/s,
+#: docs/at_scale.md); Table I's ACC is ``literal_braking_leader`` (``--literal-parts``).
 BRAKING_LEADER = Condition(
     "braking_leader",
     "the ACC allows for a leader braking at 4 m/s^2 and engages at its safety distance "
-    "(beyond the paper)",
+    "(the default since it was measured; beyond the paper)",
     methods=("mpcbuilder", "direct"),
     leader_decel=4.0,
     engage_at_safe_distance=True,

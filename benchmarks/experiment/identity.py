@@ -21,6 +21,7 @@ __all__ = [
     "builder_identity",
     "local_settings",
     "planner_identity",
+    "resolve_acc",
     "resolve_recklessness",
     "scenario_identity",
 ]
@@ -33,6 +34,20 @@ def resolve_recklessness(condition: Condition) -> float:
     from planner.hurried import DEFAULT_RECKLESSNESS
 
     return float(DEFAULT_RECKLESSNESS[condition.safety_instruction])
+
+
+def resolve_acc(condition: Condition) -> tuple[float, bool]:
+    """The ACC's ``(leader_decel, engage_at_safe_distance)`` under ``condition``: its own
+    values, or the builder's defaults for its ``literal`` setting where it leaves them None."""
+    from mpcbuilder.driving.envs.highway_setup import LEADER_DECEL, literal_parts
+
+    paper_leader = "braking_leader" in literal_parts(condition.literal)
+    decel = condition.leader_decel
+    engage = condition.engage_at_safe_distance
+    return (
+        float((0.0 if paper_leader else LEADER_DECEL) if decel is None else decel),
+        bool((not paper_leader) if engage is None else engage),
+    )
 
 
 def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -> dict[str, Any]:
@@ -95,10 +110,12 @@ def builder_identity(
             out["abort_solves_keep"] = True
         if condition.abort_only_for_target_lane:
             out["abort_only_for_target_lane"] = True
-    # Only when set: the keys of the rows run before these options stay as they were.
-    if condition.leader_decel:
-        out["leader_decel"] = float(condition.leader_decel)
-    if condition.engage_at_safe_distance:
+    # Only when set: the keys of the rows run before these options stay as they were (an
+    # absent leader_decel is the paper's constant-speed leader).
+    leader_decel, engage = resolve_acc(condition)
+    if leader_decel:
+        out["leader_decel"] = leader_decel
+    if engage:
         out["engage_at_safe_distance"] = True
     if condition.predict_leader_braking:
         out["predict_leader_braking"] = True

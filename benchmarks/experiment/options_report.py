@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from benchmarks.experiment.conditions import MAIN, METHOD_NAMES, METHODS, Condition
+from benchmarks.experiment.identity import resolve_acc
 from benchmarks.experiment.markdown import mean_ci, row
 from benchmarks.experiment.stats import bootstrap_ci, wilson
 
@@ -21,16 +22,22 @@ __all__ = ["option_conditions", "options_section"]
 
 
 def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
-    """The conditions that change a controller option and nothing else of ``main``."""
+    """The conditions that change a controller option and nothing else of ``main``, or
+    take Table I's ACC alone (``literal_braking_leader``: a constant-speed leader)."""
     fields = (
-        "leader_decel",
-        "engage_at_safe_distance",
         "predict_leader_braking",
         "min_ess",
         "abort_solves_keep",
         "abort_only_for_target_lane",
     )
-    return [c for c in conditions if any(getattr(c, f) != getattr(MAIN, f) for f in fields)]
+    return [
+        c
+        for c in conditions
+        if (
+            c.literal in (MAIN.literal, ("braking_leader",)) and resolve_acc(c) != resolve_acc(MAIN)
+        )
+        or any(getattr(c, f) != getattr(MAIN, f) for f in fields)
+    ]
 
 
 def _by_seed(group: dict[str, Any] | None) -> dict[int, dict[str, Any]]:

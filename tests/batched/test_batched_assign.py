@@ -258,7 +258,7 @@ def test_the_acc_reach_by_hand(gap, paper_acc, braking_acc):
     p = Perceived(
         jnp.asarray(ego), jnp.asarray(leader), jnp.array([True]), jnp.array([0.0, 4.0, 8.0])
     )
-    paper = highway_assigner()
+    paper = highway_assigner(literal=("braking_leader",))
     braking = highway_assigner(leader_decel=4.0, engage_at_safe_distance=True)
     for assigner, want in ((paper, paper_acc), (braking, braking_acc)):
         assert isinstance(assigner.longitudinal(obs), AdaptiveCruise) == bool(want)

@@ -15,7 +15,7 @@ from mpcbuilder.driving.envs.highway_setup import (
 
 
 def forms(builder):
-    """What each of the five Table I departures is set to in ``builder``."""
+    """What each of the six Table I departures is set to in ``builder``."""
     pen = builder.solver.params.penalty
     acc = builder.assigner.adaptive_cruise
     return {
@@ -24,6 +24,7 @@ def forms(builder):
         "closing_speed": float(acc.brake_decel),
         "time_gap": (float(acc.d_acc), float(acc.time_gap)),
         "euclidean": builder.assigner.vehicles.shape,
+        "braking_leader": (float(acc.leader_decel), builder.assigner.engage_at_safe_distance),
     }
 
 
@@ -33,6 +34,7 @@ TUNED = {
     "closing_speed": 4.0,
     "time_gap": (10.0, 1.0),
     "euclidean": "ellipse",
+    "braking_leader": (4.0, True),
 }
 LITERAL = {
     "indicator": "primitive",
@@ -40,13 +42,21 @@ LITERAL = {
     "closing_speed": math.inf,
     "time_gap": (20.0, 0.0),
     "euclidean": "euclidean",
+    "braking_leader": (0.0, False),
 }
 
 
-def test_tuned_and_literal_are_the_five_forms_each_way():
+def test_tuned_and_literal_are_the_six_forms_each_way():
     assert forms(highway_builder(num_samples=8)) == TUNED
     assert forms(highway_builder(num_samples=8, literal=True)) == LITERAL
     assert set(TUNED) == set(LITERAL_PARTS)
+
+
+def test_explicit_acc_settings_win_over_the_literal_default():
+    b = highway_builder(num_samples=8, literal=True, leader_decel=2.0, engage_at_safe_distance=True)
+    assert forms(b)["braking_leader"] == (2.0, True)
+    b = highway_builder(num_samples=8, leader_decel=0.0, engage_at_safe_distance=False)
+    assert forms(b)["braking_leader"] == (0.0, False)
 
 
 @pytest.mark.parametrize("part", LITERAL_PARTS)

@@ -25,7 +25,9 @@ executed two lane changes into traffic and collided 3.6 s in (3.45 s in the AMD
 recording); LVLM-MPCBuilder (n_max = 100,
 the lesser-evil rule; re-recorded when those became the highway defaults) assisted one
 request, rejected one, aborted one lane change that turned infeasible, and drove the 15 s
-without contact.
+without contact. The recordings predate the braking-leader ACC's becoming the default, so
+they are replayed with the ACC they were made with (:data:`RECORDED`: a constant-speed
+leader); the Intel one cannot be made again on the AMD machines of later sessions.
 """
 
 from __future__ import annotations
@@ -38,11 +40,15 @@ import pytest
 
 pytest.importorskip("highway_env")
 
+import dataclasses  # noqa: E402
+
 from benchmarks.experiment.conditions import MAIN, episode_specs  # noqa: E402
 from benchmarks.experiment.planner_choice import PlannerChoice  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "data" / "smollm2"
+#: The condition the recordings were made in: main with the ACC it had then.
+RECORDED = dataclasses.replace(MAIN, leader_decel=0.0, engage_at_safe_distance=False)
 
 
 def machine_tag() -> str:
@@ -101,7 +107,9 @@ def test_recorded_real_model_decisions_replay_bit_for_bit():
         recorded[row["method"]] = row
     assert {r["planner"]["model"] for r in recorded.values()} == {"smollm2"}
     choice = PlannerChoice(kind="replay", model="smollm2", vision=False, recording_dir=str(DATA))
-    specs = episode_specs([MAIN], [101], ["mpcbuilder", "direct"], 300, choice, 1024)
+    specs = episode_specs([RECORDED], [101], ["mpcbuilder", "direct"], 300, choice, 1024)
+    for spec in specs:  # the builder the recording was made with, setting for setting
+        assert spec.builder == recorded[spec.method]["builder"], spec.method
     # In this process, unpinned: the recording was made in a worker pinned to one core,
     # and the replay reproduces it all the same (XLA:CPU's results do not depend on its
     # thread count here), without the cost of spawning a worker.

@@ -2,7 +2,7 @@
 
 Everything here is built from the public pieces (primitives, :class:`Penalty`,
 :class:`HighwayAssigner`, :class:`Composer`); nothing is reachable only from here. The
-tuned configuration departs from Table I's literal forms in five places
+tuned configuration departs from Table I's literal forms in six places
 (:data:`LITERAL_PARTS`), each revertible alone for ablations (``literal=("shaping",)``)
 and measured in ``docs/results/`` (first found in ``../shared/notes/closed_loop_findings.md``):
 
@@ -15,7 +15,12 @@ and measured in ``docs/results/`` (first found in ``../shared/notes/closed_loop_
 * ``AdaptiveCruise(d_acc=10, time_gap=1)``: the ACC gap grows with speed (Table I: 20 m);
 * ``SurroundingVehicles(shape="ellipse")``: a keep-out ellipse (Euclidean distance cannot
   both prevent contact and allow a car in the next lane; see
-  :class:`~mpcbuilder.primitives.SurroundingVehicles`).
+  :class:`~mpcbuilder.primitives.SurroundingVehicles`);
+* ``AdaptiveCruise(leader_decel=4)`` and ``HighwayAssigner(engage_at_safe_distance=True)``:
+  the ACC's safety distance allows for a leader braking as hard as the ego is assumed to,
+  and the ACC takes over as soon as that distance reaches the leader (Table I: a leader at
+  constant speed, engaged within ``2 d_ref``). The rear-end collisions found at scale were
+  behind leaders braking hard (``docs/at_scale.md``).
 """
 
 from __future__ import annotations
@@ -46,8 +51,13 @@ HIGHWAY_N_MAX = 100
 #: entry), ``shaping`` (no ``max(0, g)^2`` ordering term), ``closing_speed`` (the ACC's
 #: safety distance without the closing-speed margin), ``time_gap`` (the ACC's 20 m gap
 #: instead of ``10 m + 1 s * v``), ``euclidean`` (the surrounding vehicles' Euclidean
-#: distance instead of the keep-out ellipse).
-LITERAL_PARTS = ("indicator", "shaping", "closing_speed", "time_gap", "euclidean")
+#: distance instead of the keep-out ellipse), ``braking_leader`` (the ACC's leader at
+#: constant speed and the ACC engaged within ``2 d_ref``, instead of a leader that may
+#: brake at :data:`LEADER_DECEL` and an ACC engaged at its safety distance).
+LITERAL_PARTS = ("indicator", "shaping", "closing_speed", "time_gap", "euclidean", "braking_leader")
+#: The leader's braking the tuned ACC's safety distance allows for [m/s^2]: the ego's own
+#: assumed braking (``AdaptiveCruise.brake_decel``).
+LEADER_DECEL = 4.0
 
 
 def literal_parts(literal: bool | Collection[str]) -> frozenset[str]:
@@ -71,27 +81,35 @@ def highway_assigner(
     v_ref: float = HIGHWAY_SPEED,
     d_acc: float = 10.0,
     time_gap: float = 1.0,
-    leader_decel: float = 0.0,
-    engage_at_safe_distance: bool = False,
+    leader_decel: float | None = None,
+    engage_at_safe_distance: bool | None = None,
     predict_leader_braking: bool = False,
 ) -> HighwayAssigner:
     """The Section V-A assigner with the highway loop's primitive settings.
 
     Args:
       literal: Table I's forms: True for all of them (Euclidean PV distance, no
-        closing-speed margin, the 20 m ACC gap), or the :data:`LITERAL_PARTS` to revert.
+        closing-speed margin, the 20 m ACC gap, a constant-speed leader), or the
+        :data:`LITERAL_PARTS` to revert.
       n_slots: surrounding-vehicle slots (paper: 6).
       v_ref: constant-speed reference [m/s].
       d_acc, time_gap: ACC target gap ``d_acc + time_gap * v`` (literal: 20 m, 0 s).
       leader_decel: the leader's braking the ACC's safety distance allows for [m/s^2]
         (:class:`~mpcbuilder.primitives.AdaptiveCruise`; 0: a constant-speed leader).
+        None: :data:`LEADER_DECEL`, or 0 when ``braking_leader`` is taken literally.
       engage_at_safe_distance: the ACC's reach grows with its safety distance
         (:class:`~mpcbuilder.driving.HighwayAssigner`; False: the paper's ``2 d_ref``).
+        None: True, or False when ``braking_leader`` is taken literally.
       predict_leader_braking: the ACC predicts its leader at the leader's measured
         braking (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
     """
     parts = literal_parts(literal)
     gap = "time_gap" in parts
+    paper_leader = "braking_leader" in parts
+    if leader_decel is None:
+        leader_decel = 0.0 if paper_leader else LEADER_DECEL
+    if engage_at_safe_distance is None:
+        engage_at_safe_distance = not paper_leader
     return HighwayAssigner(
         constant_speed=ConstantSpeed(v_ref=v_ref),
         adaptive_cruise=AdaptiveCruise(
