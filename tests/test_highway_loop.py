@@ -67,29 +67,36 @@ def _place(adapter, dx: float, lane: int, speed: float):
     return npc
 
 
-def test_idle_in_congestion_without_collision(builder):
+def test_idle_in_congestion_without_collision():
+    # K = 1024, the experiment's: seed 3 starts 7.6 m behind a leader that brakes hard, and
+    # with the default ACC (a leader that may brake at 4 m/s^2) the d_safe violation is
+    # 10-17 m for the first 2 s. With K = 256 MPPI finds no way out: the ego drifts to
+    # y = 1.7 m while braking, steers back and touches the leader at step 52. With Table
+    # I's constant-speed leader K = 256 evades across the line (y down to 0.76 m) instead.
+    builder = highway_builder(num_samples=1024)
     adapter = HighwayAdapter(HighwayConfig())
     log = run_episode(
         adapter, FixedPlanner(Command.IDLE), builder, LoopConfig(max_steps=150), seed=3
     )
     m = summarize(log, LANES, 150)
     assert m["steps"] == 150 and not m["collision"] and not m["offroad"]
-    assert m["min_front_gap_m"] > 0.0
-    # Seed 3 starts 7.6 m behind a leader that brakes hard: the IDLE target is infeasible
-    # at first, so the iOCP assists, and the controller (seeded: key 3) evades across the
-    # line into lane 0 (y < 2 m for 39 steps, down to y = 0.76 m), then returns to lane 1.
-    # It never settles in lane 0, so the metric records no lane change; the bumper gaps in
-    # lane 0 while it is across stay positive (no overlap; 5.5 m at the closest).
+    # The IDLE target is infeasible at first, so the iOCP assists; the ego brakes at its
+    # bound and evades across the line into lane 2 (y > 6 m for 46 steps, up to 7.33 m;
+    # the bumper gap to the leader falls to 1.81 m), then returns to lane 1. It never
+    # settles in lane 2, so the metric records no lane change; lane 2's bumper gaps while
+    # it is across stay above 25 m.
+    assert m["min_front_gap_m"] > 1.0
     arr = log.arrays()
-    y, lane0 = arr["ego"][:, 1], arr["gaps"][:, 0, :]
-    across = y < 2.0
-    assert across.sum() >= 20, f"the evasion changed: min y {y.min():.2f}"
+    y, lane2 = arr["ego"][:, 1], arr["gaps"][:, 2, :]
+    across = y > 6.0
+    assert across.sum() >= 20, f"the evasion changed: max y {y.max():.2f}"
     assert m["lane_change_events"] == []
-    assert lane0[across].min() > 0.0
-    assert abs(y[-1] - 4.0) < 2.0  # back in lane 1
-    # Cadence: a plan at t = 0, then after the iOCP steps plus 30 control steps (the first
-    # plan's iOCP phase can last tens of steps here, hence 150 steps for three plans).
+    assert lane2[across].min() > 5.0
+    assert abs(y[-1] - 4.0) < 1.0  # back in lane 1
+    # Cadence: a plan at t = 0, then after the iOCP steps (status 1) plus 30 control steps
+    # (the first plan's iOCP phase lasts 50 steps here, hence 150 steps for three plans).
     status = log.arrays()["status"]
+    assert int(np.sum(status[:40] == 1)) > 0  # the iOCP assisted the first plan
     plans = [d.step for d in log.decisions]
     assert plans[0] == 0 and len(plans) >= 3
     for a, b in zip(plans, plans[1:], strict=False):

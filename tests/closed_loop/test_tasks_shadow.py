@@ -64,7 +64,11 @@ def _compare(jt, builder, where: str) -> None:
 def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = True) -> dict:
     """Run the host loop's cadence for ``steps`` steps, shadowed by the JAX rules."""
     adapter = HighwayAdapter(HighwayConfig())
-    builder = highway_builder(num_samples=256, use_switcher=use_switcher)
+    # Table I's ACC (a constant-speed leader): the seeds below were chosen with it to reach
+    # every rule in few steps, and the rules under test do not read the ACC.
+    builder = highway_builder(
+        num_samples=256, use_switcher=use_switcher, literal=("braking_leader",)
+    )
     planner = HurriedDriverPlanner(recklessness=recklessness)
     obs = adapter.reset(seed)
     planner.reset(seed)
