@@ -106,9 +106,10 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
     what.add_argument(
         "--braking-leader",
         action="store_true",
-        help="add both MPC methods with an ACC safety distance that allows for the leader "
-        "braking at 4 m/s^2, the ACC engaging once that distance reaches the leader "
-        "(beyond the paper)",
+        help="add the condition braking_leader: the ACC that allows for the leader braking "
+        "at 4 m/s^2 and engages once that distance reaches the leader, the default since "
+        "it was measured, so the same episodes as main (kept for the commands that chose "
+        "it; Table I's ACC: --literal-parts braking_leader)",
     )
     what.add_argument(
         "--measured-braking",

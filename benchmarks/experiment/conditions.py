@@ -80,7 +80,7 @@ class Condition:
       recklessness: the offline planner's probability of ignoring a too-small gap; None
         takes its default for ``safety_instruction``.
       n_max: iOCP step limit of LVLM-MPCBuilder (0: reject infeasible switches at once).
-      literal: Table I's literal costs: True for all five forms, or a tuple of the parts
+      literal: Table I's literal costs: True for all six forms, or a tuple of the parts
         of :data:`~mpcbuilder.driving.envs.highway_setup.LITERAL_PARTS` to revert alone.
       lesser_evil: LVLM-MPCBuilder takes an infeasible lane change when keeping the lane is
         infeasible too and no less so, and aborts alike (beyond Algorithm 2; on by

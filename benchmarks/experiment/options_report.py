@@ -1,7 +1,7 @@
 """The controller's options against the main condition, episode by episode: what an
-option of the ACC, of MPPI or of the abort test (``braking_leader``, ``measured_braking``,
-``ess_floor``, ``abort_solved``, ``braking_abort``, ``target_lane_abort``) changes on the
-same seeds, the same scenes and the same planner.
+option of the ACC, of MPPI or of the abort test (``measured_braking``, ``ess_floor``,
+``abort_solved``, ``braking_abort``, ``target_lane_abort``, and Table I's ACC,
+``literal_braking_leader``) changes on the same seeds, the same scenes and the same planner.
 
 A paired view, because two conditions on the same seeds share their traffic: an
 episode's collision either stays, goes or appears, and the difference of the travel
