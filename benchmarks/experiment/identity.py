@@ -39,15 +39,9 @@ def resolve_recklessness(condition: Condition) -> float:
 def resolve_acc(condition: Condition) -> tuple[float, bool]:
     """The ACC's ``(leader_decel, engage_at_safe_distance)`` under ``condition``: its own
     values, or the builder's defaults for its ``literal`` setting where it leaves them None."""
-    from mpcbuilder.driving.envs.highway_setup import LEADER_DECEL, literal_parts
+    from mpcbuilder.driving.envs.highway_setup import acc_leader
 
-    paper_leader = "braking_leader" in literal_parts(condition.literal)
-    decel = condition.leader_decel
-    engage = condition.engage_at_safe_distance
-    return (
-        float((0.0 if paper_leader else LEADER_DECEL) if decel is None else decel),
-        bool((not paper_leader) if engage is None else engage),
-    )
+    return acc_leader(condition.literal, condition.leader_decel, condition.engage_at_safe_distance)
 
 
 def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -> dict[str, Any]:

@@ -75,6 +75,22 @@ def literal_parts(literal: bool | Collection[str]) -> frozenset[str]:
     return parts
 
 
+def acc_leader(
+    literal: bool | Collection[str],
+    leader_decel: float | None = None,
+    engage_at_safe_distance: bool | None = None,
+) -> tuple[float, bool]:
+    """The ACC's ``(leader_decel, engage_at_safe_distance)``: the values given, and where
+    one is None, the tuned one (:data:`LEADER_DECEL`, True), or Table I's (0, False) when
+    ``literal`` takes the ``braking_leader`` part literally."""
+    paper = "braking_leader" in literal_parts(literal)
+    if leader_decel is None:
+        leader_decel = 0.0 if paper else LEADER_DECEL
+    if engage_at_safe_distance is None:
+        engage_at_safe_distance = not paper
+    return float(leader_decel), bool(engage_at_safe_distance)
+
+
 def highway_assigner(
     literal: bool | Collection[str] = False,
     n_slots: int = 6,
@@ -105,11 +121,9 @@ def highway_assigner(
     """
     parts = literal_parts(literal)
     gap = "time_gap" in parts
-    paper_leader = "braking_leader" in parts
-    if leader_decel is None:
-        leader_decel = 0.0 if paper_leader else LEADER_DECEL
-    if engage_at_safe_distance is None:
-        engage_at_safe_distance = not paper_leader
+    leader_decel, engage_at_safe_distance = acc_leader(
+        literal, leader_decel, engage_at_safe_distance
+    )
     return HighwayAssigner(
         constant_speed=ConstantSpeed(v_ref=v_ref),
         adaptive_cruise=AdaptiveCruise(
