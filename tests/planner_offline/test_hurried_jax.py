@@ -553,3 +553,53 @@ def test_params_refuse_speed_commands_and_copy_every_setting():
         4.5,
     )
     assert all(leaf.dtype == jnp.float32 and leaf.shape == () for leaf in jax.tree.leaves(p))
+
+
+def test_the_recklessness_rate_per_too_small_gap_is_the_recklessness():
+    """Keys drawn as the in-graph loop draws them (``fold_in(key(seed), 1)``, then one
+    split per step) make the planner reckless at its rate. The scene: lane 1 blocked by a
+    15 m/s leader 10 m ahead, both neighbours free ahead, lane 0 with a follower 2 m behind
+    (too small). The tie-break puts lane 0 first half the time, and then one draw decides,
+    so the reckless fraction is 0.5 * 0.12 = 0.06 with a draw in half the plans. The
+    numbers are seeded: 10^5 plans, a binomial sd of 0.00075."""
+    inf = jnp.inf
+    gaps = LaneGapArrays(
+        front=jnp.array([inf, 10.0, inf]),
+        rear=jnp.array([2.0, inf, inf]),
+        ttc=jnp.full((3,), inf),
+        leader=jnp.array([[0.0, 0, 0, 0], [15.0, 4.0, 15.0, 0], [0, 0, 0, 0]]),
+        follower=jnp.array([[-7.0, 0.0, 25.0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]),
+        has_leader=jnp.array([False, True, False]),
+        has_follower=jnp.array([True, False, False]),
+    )
+    params = hurried_params(HurriedDriverPlanner(recklessness=0.12))
+
+    def one(key):
+        _, info, _ = plan_with_key(
+            params,
+            initial_memory(3),
+            gaps,
+            4.0,
+            jnp.array([0.0, 4.0, 8.0]),
+            1,
+            0.0,
+            False,
+            IDLE,
+            0,
+            key,
+        )
+        return info["gap_draws"], info["ignored_gap"]
+
+    def step_keys(seed):
+        def split(k, _):
+            k, sub = jax.random.split(k)
+            return k, sub
+
+        return jax.lax.scan(split, jax.random.fold_in(jax.random.key(seed), 1), None, 1000)[1]
+
+    keys = jax.vmap(step_keys)(jnp.arange(1000, 1100)).reshape(-1)
+    draws, ignored = jax.vmap(one)(keys)
+    assert abs(float(draws.mean()) - 0.5) < 4 * math.sqrt(0.25 / keys.shape[0])
+    assert abs(float(ignored.mean()) - 0.06) < 4 * math.sqrt(0.06 * 0.94 / keys.shape[0])
+    # per too-small gap met, the recklessness itself
+    assert abs(float(ignored.sum() / draws.sum()) - 0.12) < 0.01
