@@ -36,6 +36,8 @@ COUNTS = (
     "assisted",
     "rejected",
     "lesser_evil",
+    "reckless_decisions",
+    "gap_draws",
     "travel_distance_m",
 )
 
@@ -76,7 +78,8 @@ def compare(jax_rows: list[dict], host_rows: list[dict]) -> dict:
         "success_agree": sum(a["success"] == b["success"] for a, b in pairs),
         "collision_agree": sum(a["collision"] == b["collision"] for a, b in pairs),
     }
-    for key in COUNTS:
+    # rows written before a count existed (gap_draws) lack it: that count is left out
+    for key in [k for k in COUNTS if all(k in a and k in b for a, b in pairs)]:
         d = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
         out[key] = {
             "jax": float(sum(a[key] for a, _ in pairs)),

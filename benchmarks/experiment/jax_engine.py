@@ -5,7 +5,7 @@ The scenes are highway-env's own spawn for each seed (:func:`scene_from_env` rig
 controller is :func:`highway_builder`'s, read into arrays (:func:`controller`); the
 planner is the offline planner's twin (:mod:`planner.hurried_jax`). Episodes run in
 batches of ``batch`` as one compiled program each (one compilation per batch size), and
-each episode is summarised by the host metrics (:func:`summarize`), so a row has the
+each episode is summarised as a highway-env episode is (:func:`episode_outcome`), so a row has the
 highway-env engine's keys.
 """
 
@@ -20,10 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.experiment.rows import episode_outcome
 from mpcbuilder.driving.closed_loop import controller, episode_logs, loop_settings, run_episodes
 from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
 from mpcbuilder.driving.envs.highway_setup import highway_builder
-from mpcbuilder.driving.envs.metrics import jsonable, summarize
+from mpcbuilder.driving.envs.metrics import jsonable
 from mpcbuilder.driving.traffic import scene_from_env
 from planner.hurried import HurriedDriverPlanner
 from planner.hurried_jax import graph_planner
@@ -152,13 +153,14 @@ class JaxEngine:
     def run(
         self, seeds: Sequence[int], progress: Callable[[int], None] | None = None
     ) -> list[dict[str, Any]]:
-        """One batch; one :func:`summarize` row per episode (with ``engine: "jax"``)."""
+        """One batch; one row per episode: the outcome fields of a highway-env episode's row
+        (:func:`~benchmarks.experiment.rows.episode_outcome`), with ``engine: "jax"``."""
         logs, _, _ = self.logs(seeds)
         rows = []
         for seed, log in zip(seeds, logs, strict=True):
             if log is None:
                 raise RuntimeError(f"episode {seed}: the controller returned a non-finite control")
-            row = summarize(log, self.lane_centers, self.n_steps)
+            row = episode_outcome(log, self.lane_centers, self.n_steps)
             row["engine"] = "jax"
             rows.append(jsonable(row))
             if progress is not None:

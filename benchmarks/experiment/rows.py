@@ -25,6 +25,9 @@ def episode_outcome(log: Any, lane_centers: Any, n_steps: int) -> dict[str, Any]
         "n_steps": n_steps,
         "dt": log.dt,
         "reckless_decisions": sum(bool(d.info.get("ignored_gap")) for d in lc),
+        # too-small gaps the emulated planner drew its recklessness for, in every decision
+        # (most end in a wait): reckless_decisions / gap_draws is its rate per opportunity
+        "gap_draws": sum(int(d.info.get("gap_draws", 0)) for d in log.decisions),
         "builder_stats": dict(log.builder_stats),
     }
 

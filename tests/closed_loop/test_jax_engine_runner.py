@@ -62,6 +62,8 @@ def test_rows_keys_and_resume(tmp_path):
         assert r["steps"] == STEPS and r["success"] is True
         assert set(r["builder_stats"]) == set(STAT_NAMES)  # the builder's counters, all
         assert r["planning_steps"] == 2  # a plan at step 0 and at step 30 of 40
+        # each reckless lane change was one too-small gap's draw
+        assert r["gap_draws"] >= r["reckless_decisions"] >= 0
     # one compilation per method (one batch size), charged to the batch's first episode
     assert sum(r["compilations"] for r in lines) == 2
     again = run_experiment(specs, jsonl, workers=1, batch=2, settings=settings, progress=False)
@@ -139,3 +141,6 @@ def test_the_engines_comparison_statistics():
     assert out["episodes"] == 2 and out["success_agree"] == 2 and out["collision_agree"] == 1
     assert out["assisted"]["jax"] == 4.0 and out["assisted"]["highway_env"] == 2.0
     assert out["assisted"]["mean_diff"] == 1.0
+    # a count one engine's rows do not have is left out, not read as zero
+    del b[0]["gap_draws"]
+    assert "gap_draws" not in compare(a, b) and "assisted" in compare(a, b)

@@ -69,3 +69,19 @@ def test_repeats_and_fallbacks_are_not_lane_change_decisions():
     assert s["planner_commands"] == {"IDLE": 1, "LANE_LEFT": 3, "LANE_RIGHT": 1}
     assert s["planner_prompt_tokens"] == 600 and s["planner_cached_tokens"] == 360
     assert s["lane_changes_executed"] == 1 and s["safe_lane_changes"] == 1
+
+
+def test_the_rows_reckless_lane_changes_and_the_draws_behind_them():
+    """The row's ``reckless_decisions`` counts new lane-change decisions that ignored a
+    gap; ``gap_draws`` counts every too-small gap drawn for, in every decision (a draw
+    that was not reckless ends in a wait)."""
+    from benchmarks.experiment.rows import episode_outcome
+
+    log = _log()
+    draws = {0: (1, True), 1: (0, True), 2: (0, True), 3: (2, False), 4: (1, False), 5: (1, True)}
+    for d in log.decisions:
+        d.info["gap_draws"], d.info["ignored_gap"] = draws[d.step]
+    row = episode_outcome(log, LANES, n_steps=6)
+    # the continuation (step 1) and the fallback (step 2) carry the flag but decide nothing
+    assert row["reckless_decisions"] == 2
+    assert row["gap_draws"] == 1 + 2 + 1 + 1
