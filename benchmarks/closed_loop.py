@@ -6,8 +6,10 @@
         # highway-env run of paper_table.py (its episodes.jsonl), same seeds and methods
 
 Prints per method: episodes, successes, collisions, lane-change decisions (unsafe at
-decision), executed and safe lane changes, assisted / rejected, mean distance, and the
-wall time per batch with episodes per core-hour on this machine. ``--compare`` adds, per
+decision), executed and safe lane changes, assisted / rejected, mean distance, the offline
+planner's reckless lane changes per too-small gap it drew for (``reckless_per_draw``, with
+its Wilson 95 % interval: it should be the planner's recklessness), and the wall time per
+batch with episodes per core-hour on this machine. ``--compare`` adds, per
 method, the per-episode agreement on success and collision, and for each per-episode
 count its paired difference with a two-sided sign-flip permutation test
 (``docs/design/closed_loop.md``).
@@ -27,6 +29,7 @@ import numpy as np
 from benchmarks.experiment.jax_engine import METHODS, JaxEngine
 from benchmarks.experiment.seeds import SEEDS
 from benchmarks.experiment.settings import default_workers
+from benchmarks.experiment.stats import wilson
 
 COUNTS = (
     "lane_change_decisions",
@@ -48,9 +51,14 @@ def summary(rows: list[dict]) -> dict:
     out = {"episodes": n}
     out["successes"] = sum(bool(r["success"]) for r in rows)
     out["collisions"] = sum(bool(r["collision"]) for r in rows)
-    for key in COUNTS:
+    for key in [k for k in COUNTS if all(k in r for r in rows)]:  # as in compare
         out[key] = float(np.sum([r[key] for r in rows]))
     out["mean_distance_m"] = out.pop("travel_distance_m") / max(1, n)
+    # the emulated planner's recklessness per too-small gap it met (it should be its
+    # recklessness, whichever engine drives it), with a Wilson 95 % interval
+    if "gap_draws" in out:
+        rate = wilson(int(out["reckless_decisions"]), int(out["gap_draws"]))
+        out["reckless_per_draw"] = list(rate)
     return out
 
 

@@ -117,7 +117,7 @@ def test_command_line_episodes_and_engine():
 
 
 def test_the_engines_comparison_statistics():
-    from benchmarks.closed_loop import COUNTS, compare, sign_flip_p
+    from benchmarks.closed_loop import COUNTS, compare, sign_flip_p, summary
 
     assert sign_flip_p(np.zeros(5)) == 1.0
     # ten equal positive differences: only the all-plus and all-minus signs are as
@@ -144,3 +144,9 @@ def test_the_engines_comparison_statistics():
     # a count one engine's rows do not have is left out, not read as zero
     del b[0]["gap_draws"]
     assert "gap_draws" not in compare(a, b) and "assisted" in compare(a, b)
+    # reckless lane changes per too-small gap: 4 of 20 draws; Wilson's 95 % interval for
+    # 4/20 is [0.0807, 0.4160] (Newcombe's method 3)
+    rows = [dict(a[0], reckless_decisions=3.0, gap_draws=10.0), dict(a[0], gap_draws=10.0)]
+    rate, low, high = summary(rows)["reckless_per_draw"]
+    assert rate == 0.2 and round(low, 4) == 0.0807 and round(high, 4) == 0.4160
+    assert "reckless_per_draw" not in summary(b)  # b[0] has no draws recorded
