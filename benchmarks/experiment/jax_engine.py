@@ -5,8 +5,8 @@ The scenes are highway-env's own spawn for each seed (:func:`scene_from_env` rig
 controller is :func:`highway_builder`'s, read into arrays (:func:`controller`); the
 planner is the offline planner's twin (:mod:`planner.hurried_jax`). Episodes run in
 batches of ``batch`` as one compiled program each (one compilation per batch size), and
-each episode is summarised as a highway-env episode is (:func:`episode_outcome`), so a row has the
-highway-env engine's keys.
+each episode is summarised as a highway-env episode is (:func:`episode_outcome`), so a
+row has the highway-env engine's keys.
 """
 
 from __future__ import annotations
