@@ -45,13 +45,19 @@ COUNTS = (
 )
 
 
+def _counts_in(rows: list[dict]) -> list[str]:
+    """The :data:`COUNTS` every row has: rows written before a count existed (``gap_draws``)
+    lack it, and a missing count is left out rather than read as zero."""
+    return [k for k in COUNTS if all(k in r for r in rows)]
+
+
 def summary(rows: list[dict]) -> dict:
     """The aggregate of one method's rows."""
     n = len(rows)
     out = {"episodes": n}
     out["successes"] = sum(bool(r["success"]) for r in rows)
     out["collisions"] = sum(bool(r["collision"]) for r in rows)
-    for key in [k for k in COUNTS if all(k in r for r in rows)]:  # as in compare
+    for key in _counts_in(rows):
         out[key] = float(np.sum([r[key] for r in rows]))
     out["mean_distance_m"] = out.pop("travel_distance_m") / max(1, n)
     # the emulated planner's recklessness per too-small gap it met (it should be its
@@ -86,8 +92,7 @@ def compare(jax_rows: list[dict], host_rows: list[dict]) -> dict:
         "success_agree": sum(a["success"] == b["success"] for a, b in pairs),
         "collision_agree": sum(a["collision"] == b["collision"] for a, b in pairs),
     }
-    # rows written before a count existed (gap_draws) lack it: that count is left out
-    for key in [k for k in COUNTS if all(k in a and k in b for a, b in pairs)]:
+    for key in _counts_in([r for pair in pairs for r in pair]):
         d = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
         out[key] = {
             "jax": float(sum(a[key] for a, _ in pairs)),
