@@ -19,6 +19,7 @@ CLASSES = (
     "superseded",
     "other constraint",
     "gap not openable",
+    "held back by the own-lane leader",
     "check stricter than safety",
     "iOCP too weak",
 )
@@ -37,9 +38,9 @@ def table(episodes: Sequence[dict[str, Any]]) -> str:
         f"{stats['lane_change_requests']} lane-change requests, {stats['assisted']} assisted, "
         f"{stats['rejected']} rejected; {len(requests)} were infeasible when made.",
         "",
-        "| how it ended | requests | openable (proxy) | mean iOCP steps "
-        "| last violation (median) |",
-        "|---|---:|---:|---:|---:|",
+        "| how it ended | requests | openable (proxy) | behind the own-lane leader "
+        "| mean iOCP steps | last violation (median) |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for cls in CLASSES:
         rs = [r for r in requests if r["cls"] == cls]
@@ -48,8 +49,11 @@ def table(episodes: Sequence[dict[str, Any]]) -> str:
         steps = [max((t["iocp_steps"] for t in r["trace"]), default=0) for r in rs]
         amounts = [r["trace"][-1]["amount"] for r in rs if r["trace"] and r["trace"][-1]["amount"]]
         n_open = sum(1 for r in rs if r["openable"])
+        # traces recorded before the second proxy have no verdict: "–"
+        behind = [r.get("openable_behind_leader") for r in rs]
+        n_behind = "–" if None in behind else f"{sum(behind)}/{len(rs)}"
         lines.append(
-            f"| {cls} | {counts[cls]} | {n_open}/{len(rs)} | {np.mean(steps):.1f} | "
+            f"| {cls} | {counts[cls]} | {n_open}/{len(rs)} | {n_behind} | {np.mean(steps):.1f} | "
             f"{np.median(amounts) if amounts else float('nan'):.2f} m |"
         )
     return "\n".join(lines) + "\n"

@@ -17,6 +17,10 @@ the request ended. Each ended request is then classified (first match wins):
     no ego acceleration profile within the input bounds puts the ego inside the gap's
     window ``[x_rear + d, x_front - d]`` for a whole horizon starting within
     ``n_max`` control steps (the others at constant speed: :func:`openable`);
+``held back by the own-lane leader``
+    openable, but by no profile that keeps the origin lane's ACC safety distance (which
+    the iOCP holds as ``O_prev``'s constraint) until the switch: the gap lies ahead of
+    where the ego may go behind its own leader (:func:`openable` with ``leader``);
 ``check stricter than safety``
     at rejection the metric's gaps (body overlap, bumper gap >= 5 m) were safe;
 ``iOCP too weak``
@@ -54,6 +58,7 @@ def openable(
     a_bounds: tuple[float, float] = (-5.0, 5.0),
     v_bounds: tuple[float, float] = (0.0, 40.0),
     dt: float = 0.05,
+    leader: Any = None,
 ) -> bool:
     """Whether some ego acceleration profile reaches the gap's window in time.
 
@@ -66,12 +71,21 @@ def openable(
     ``tau <= t_max``, one profile keeps the ego in the window over ``[tau, tau + horizon]``.
     Positions are relative to the ego at the request (``x_ego(0) = 0``); the proxy is
     generous (no steering, no other constraint), so "not openable" is a strong statement.
+
+    ``leader``: the origin lane's :class:`~mpcbuilder.primitives.AdaptiveCruise` (positions
+    relative to the ego too), whose safety distance the iOCP keeps as ``O_prev``'s
+    constraint until the switch: a profile then counts only while the ego is no closer to
+    that leader's safety distance than at the request (``d_safe - gap`` no larger than
+    ``max(0, d_safe - gap)`` now) from ``t = 0`` to the window's start. After the switch
+    the ego is in the target lane, so the window itself is not held to it.
     """
     t = np.arange(0.0, t_max + horizon + 1e-9, dt)
     others = gap_x[None, :] + gap_v[None, :] * t[:, None]  # (T, n_gap)
     ahead = gap_x >= 0.0
     width = int(round(horizon / dt)) + 1
     starts = int(round(t_max / dt)) + 1
+    if leader is not None:  # the leader's prediction does not depend on the profile
+        lead_x, lead_v = (np.asarray(z, float) for z in leader.leader(t))
     for a in np.arange(a_bounds[0], a_bounds[1] + 1e-9, 0.5):
         for s in np.arange(0.0, t[-1] + 1e-9, 0.25):
             acc = np.where(t < s, a, 0.0)
@@ -82,7 +96,12 @@ def openable(
             good = ok.all(axis=1)
             # a window of `width` consecutive good samples starting at or before t_max
             run = np.convolve(good.astype(int), np.ones(width, int), mode="valid")
-            if (run[:starts] == width).any():
+            can_start = run[:starts] == width
+            if leader is not None:
+                short = np.asarray(leader.safety_distance(v, lead_v), float) - (lead_x - x)
+                held = np.cumsum(short > max(0.0, short[0]) + 1e-6) == 0  # prefix holds
+                can_start &= held[:starts]
+            if can_start.any():
                 return True
     return False
 
@@ -97,6 +116,7 @@ class Request:
     origin: int
     target: int
     openable: bool | None = None
+    openable_behind_leader: bool | None = None
     trace: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     outcome: str = ""
     cls: str = ""
@@ -110,6 +130,17 @@ def _lane_change_slots(builder: Any, task: Any, obs: Any) -> Any:
 
     lateral = builder.assigner.assign(task, obs).lateral
     return lateral if isinstance(lateral, LaneChange) else None
+
+
+def _origin_leader(builder: Any, origin: int, obs: Any) -> Any:
+    """The ACC of keeping the origin lane, positions relative to the ego (None: no leader)."""
+    from mpcbuilder.driving import Task
+    from mpcbuilder.primitives import AdaptiveCruise
+
+    acc = builder.assigner.assign(Task.keep(origin), obs).longitudinal
+    if not isinstance(acc, AdaptiveCruise):
+        return None
+    return dataclasses.replace(acc, x_lead=np.asarray(acc.x_lead) - obs.ego[0])
 
 
 class Tracer:
@@ -148,14 +179,20 @@ class Tracer:
             self.open = Request(self.seed, self.k, asked.command.value, task.lane, asked.lane)
             slots = _lane_change_slots(self.builder, asked, obs)
             if slots is not None:
-                self.open.openable = openable(
+                gap = (
                     np.asarray(slots.gap_x) - obs.ego[0],
                     np.asarray(slots.gap_v),
                     np.asarray(slots.gap_active, bool),
                     float(obs.ego[3]),
                     float(slots.d_safe_lc),
-                    t_max=self.n_max * self.t_ctrl,
-                    horizon=self.horizon,
+                )
+                reach = {"t_max": self.n_max * self.t_ctrl, "horizon": self.horizon}
+                self.open.openable = openable(*gap, **reach)
+                leader = _origin_leader(self.builder, task.lane, obs)
+                self.open.openable_behind_leader = (
+                    self.open.openable
+                    if leader is None or not self.open.openable
+                    else openable(*gap, **reach, leader=leader)
                 )
         if self.open is None:
             return
@@ -193,6 +230,8 @@ class Tracer:
             req.cls = "other constraint"
         elif req.openable is False:
             req.cls = "gap not openable"
+        elif req.openable_behind_leader is False:
+            req.cls = "held back by the own-lane leader"
         elif lane_gaps(obs, req.target).is_safe():
             req.cls = "check stricter than safety"
         else:

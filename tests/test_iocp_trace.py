@@ -6,6 +6,7 @@ import numpy as np
 
 from benchmarks.iocp_report import compare, table
 from benchmarks.iocp_trace import openable
+from mpcbuilder.primitives import AdaptiveCruise
 
 ON = np.array([True])
 
@@ -29,6 +30,33 @@ def test_a_window_narrower_than_two_safety_distances_is_not_openable():
 def test_too_little_time_to_open_the_gap():
     # 5 m to make up at most 5 m/s²: by t_max = 0.5 s only 0.5·5·0.25 = 0.625 m.
     assert not openable(np.array([-5.0]), np.array([20.0]), ON, 20.0, 10.0, 0.5, 1.0)
+
+
+def test_an_own_lane_leader_too_close_holds_the_ego_back_from_the_gap():
+    # The follower of the first test (5 m to make up), and a leader in the ego's own lane
+    # at its speed whose ACC safety distance is 10 m (no closing-speed margin): 12 m ahead,
+    # the ego may gain only 2 m on it before the switch, so the 5 m the gap needs are out
+    # of reach; 16 m ahead leaves 6 m, and the gap opens as without the leader.
+    follower = (np.array([-5.0]), np.array([20.0]), ON, 20.0, 10.0, 2.5, 1.0)
+    near = AdaptiveCruise(x_lead=12.0, v_lead=20.0, d_safe_acc=10.0)
+    assert not openable(*follower, leader=near)
+    assert openable(*follower, leader=AdaptiveCruise(x_lead=16.0, v_lead=20.0, d_safe_acc=10.0))
+    # a closing-speed margin takes room too: gaining 5 m within 2.5 s needs a closing speed
+    # c of at least 2 m/s (the gain is at most 2.5 c), which at brake_decel = 1 costs
+    # c² / 2 >= 2 m more: 7 m of the 6 the leader 16 m ahead leaves
+    braking = AdaptiveCruise(x_lead=16.0, v_lead=20.0, d_safe_acc=10.0, brake_decel=1.0)
+    assert not openable(*follower, leader=braking)
+
+
+def test_a_leader_already_too_close_is_not_made_worse():
+    # Already inside its safety distance (8 m ahead, d_safe 10): braking back to the
+    # follower's side is allowed (it does not bring the ego closer to the leader), while
+    # gaining on the leader is not.
+    behind = (np.array([5.0]), np.array([20.0]), ON, 20.0, 10.0, 2.5, 1.0)  # a car 5 m ahead
+    leader = AdaptiveCruise(x_lead=8.0, v_lead=20.0, d_safe_acc=10.0)
+    assert openable(*behind, leader=leader)  # brake 5 m back: away from the leader too
+    ahead = (np.array([-5.0]), np.array([20.0]), ON, 20.0, 10.0, 2.5, 1.0)
+    assert not openable(*ahead, leader=leader)
 
 
 def _episode(seed, distance, assisted, rejected, cls):
@@ -56,7 +84,11 @@ def test_table_counts_the_classes_and_compare_pairs_the_seeds():
     other = [_episode(2, 890.0, 1, 0, "assisted"), _episode(1, 920.0, 1, 0, "assisted")]
     md = table(base)
     assert "6 lane-change requests, 1 assisted, 1 rejected; 2 were infeasible" in md
-    assert "| iOCP too weak | 1 | 1/1 | 50.0 | 0.50 m |" in md
+    # hand-built traces carry no verdict of the second proxy: "–"
+    assert "| iOCP too weak | 1 | 1/1 | – | 50.0 | 0.50 m |" in md
+    held = _episode(3, 900.0, 0, 1, "held back by the own-lane leader")
+    held["requests"][0]["openable_behind_leader"] = False
+    assert "| held back by the own-lane leader | 1 | 1/1 | 0/1 | 50.0 | 0.50 m |" in table([held])
     out = compare(base, other)
     assert "| assisted | 1 | 2 |" in out and "| rejected | 1 | 0 |" in out
     # paired differences: seed 1 +20 m, seed 2 +10 m -> mean +15 m
