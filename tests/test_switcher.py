@@ -368,9 +368,13 @@ def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
     prev, target = cart(), cart(v_max=-1.0)  # infeasible: the iOCP runs
     x0 = {k: np.float32(v) for k, v in X0.items()}
 
+    # jitted: op by op, each of the ten solves traced and compiled its scans anew; jitted,
+    # the solves of one set of weight keys share one program (22 s -> 15 s here, contended)
+    step = jax.jit(switched_step, static_argnums=0)
+
     def solve(rho, n, kept=prev, **extra):
         weights = {"rho": np.float32(rho), **{k: np.float32(v) for k, v in extra.items()}}
-        out = switched_step(
+        out = step(
             MPPI.pure_step, sw.solver.params, kept, target, weights, state.solver,
             np.int32(n), np.int32(50), x0,
         )  # fmt: skip
