@@ -501,6 +501,23 @@ def test_controller_options_reach_the_builder_only_where_set():
     assert names == ["main", "braking_leader", "ess_floor"]
 
 
+def test_the_iocp_margin_reaches_lvlm_mpcbuilder_only():
+    from benchmarks.experiment.factories import make_builder
+    from benchmarks.experiment.options_report import option_conditions
+
+    main = episode_specs([CONDITIONS["main"]], [100])[0]
+    assert "iocp_margin" not in main.builder  # earlier rows keep their keys
+    assert make_builder(main).switcher.weights.shape == (2,)  # the paper's (rho_g, rho_h)
+    (spec,) = episode_specs([CONDITIONS["iocp_margin"]], [100])  # no direct method
+    assert spec.method == "mpcbuilder" and spec.builder["iocp_margin"] == 1.0
+    assert spec.key != main.key
+    assert float(make_builder(spec).switcher.weights["margin"]) == 1.0
+    args = paper_table.parse_args(["--iocp-margin"])
+    conditions = paper_table.conditions_for(args)
+    assert [c.name for c in conditions] == ["main", "iocp_margin"]
+    assert [c.name for c in option_conditions(conditions)] == ["iocp_margin"]
+
+
 def test_the_abort_option_reaches_lvlm_mpcbuilder_only():
     from benchmarks.experiment.factories import make_builder
     from benchmarks.experiment.options_report import option_conditions

@@ -147,6 +147,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "lane change only for the target lane (beyond the paper)",
     )
     what.add_argument(
+        "--iocp-margin",
+        action="store_true",
+        help="add LVLM-MPCBuilder with an iOCP that aims 1 m inside the target's feasible "
+        "set (beyond the paper)",
+    )
+    what.add_argument(
         "--feasibility-menu",
         action="store_true",
         help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
@@ -359,6 +365,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["braking_abort"])
     if args.target_lane_abort:
         out.append(CONDITIONS["target_lane_abort"])
+    if args.iocp_margin:
+        out.append(CONDITIONS["iocp_margin"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

@@ -106,6 +106,9 @@ class Condition:
         change's inputs).
       abort_only_for_target_lane: LVLM-MPCBuilder does not abort a lane change that fails
         only on its longitudinal constraints (:class:`~mpcbuilder.driving.MPCBuilder`).
+      iocp_margin: LVLM-MPCBuilder's iOCP penalises ``max(0, g_B + margin)``: it aims this
+        far inside the target's feasible set [m] (:class:`~mpcbuilder.Switcher`; 0: the
+        paper's penalty on ``g_B``).
     """
 
     name: str
@@ -124,6 +127,7 @@ class Condition:
     min_ess: float = 0.0
     abort_solves_keep: bool = False
     abort_only_for_target_lane: bool = False
+    iocp_margin: float = 0.0
 
 
 #: The paper's main setting (Table II).
@@ -253,6 +257,16 @@ TARGET_LANE_ABORT = Condition(
     abort_only_for_target_lane=True,
 )
 
+#: Beyond the paper: the iOCP aims 1 m inside the target's feasible set. Its rejections
+#: under the default ACC were openable gaps whose last metre the penalty's vanishing pull
+#: at the boundary did not close against J_A (docs/design/iocp.md).
+IOCP_MARGIN = Condition(
+    "iocp_margin",
+    "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set (beyond the paper)",
+    methods=("mpcbuilder",),
+    iocp_margin=1.0,
+)
+
 CONDITIONS: dict[str, Condition] = {
     c.name: c
     for c in (
@@ -270,6 +284,7 @@ CONDITIONS: dict[str, Condition] = {
         ABORT_SOLVED,
         BRAKING_ABORT,
         TARGET_LANE_ABORT,
+        IOCP_MARGIN,
     )
 }
 

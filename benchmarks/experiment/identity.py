@@ -104,6 +104,8 @@ def builder_identity(
             out["abort_solves_keep"] = True
         if condition.abort_only_for_target_lane:
             out["abort_only_for_target_lane"] = True
+        if condition.iocp_margin:
+            out["iocp_margin"] = float(condition.iocp_margin)
     # Only when set: the keys of the rows run before these options stay as they were (an
     # absent leader_decel is the paper's constant-speed leader).
     leader_decel, engage = resolve_acc(condition)

@@ -1,6 +1,6 @@
 """The controller's options against the main condition, episode by episode: what an
 option of the ACC, of MPPI or of the abort test (``measured_braking``, ``ess_floor``,
-``abort_solved``, ``braking_abort``, ``target_lane_abort``, and Table I's ACC,
+``abort_solved``, ``braking_abort``, ``target_lane_abort``, ``iocp_margin``, and Table I's ACC,
 ``literal_braking_leader``) changes on the same seeds, the same scenes and the same planner.
 
 A paired view, because two conditions on the same seeds share their traffic: an
@@ -29,6 +29,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         "min_ess",
         "abort_solves_keep",
         "abort_only_for_target_lane",
+        "iocp_margin",
     )
     return [
         c
