@@ -58,8 +58,7 @@ nav:
   - Measurements:
       - Benchmarks: benchmarks.md
       - The paper's experiment: experiment.md
-      - "The experiment's report (commit cd8eceb)": results/paper_table.md
-      - "The report before the iOCP margin (commit cf6f73a)": results/paper_table_cf6f73a.md
+      - "The experiment's report (commit cf6f73a)": results/paper_table.md
       - "The earlier report (780 episodes, commit 7ec211c)": results/paper_table_7ec211c.md
       - The safety claim at scale: at_scale.md
       - "The at-scale report (896 seeds)": results/scale_896.md

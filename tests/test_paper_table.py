@@ -504,29 +504,18 @@ def test_controller_options_reach_the_builder_only_where_set():
 def test_the_iocp_margin_reaches_lvlm_mpcbuilder_only():
     from benchmarks.experiment.factories import make_builder
     from benchmarks.experiment.options_report import option_conditions
-    from mpcbuilder.driving.envs.highway_setup import HIGHWAY_IOCP_MARGIN, highway_builder
 
-    assert CONDITIONS["main"].iocp_margin == HIGHWAY_IOCP_MARGIN == 1.0
-    assert float(highway_builder(num_samples=8).switcher.weights["margin"]) == 1.0
-    main = {s.method: s for s in episode_specs([CONDITIONS["main"]], [100])}
-    assert main["mpcbuilder"].builder["iocp_margin"] == 1.0
-    assert float(make_builder(main["mpcbuilder"]).switcher.weights["margin"]) == 1.0
-    # LVLM2MPC never solves an iOCP, nor does no_iocp: their keys (and rows) stay
-    assert "iocp_margin" not in main["direct"].builder
-    (no_iocp,) = episode_specs([CONDITIONS["no_iocp"]], [100])
-    assert "iocp_margin" not in no_iocp.builder
-    assert make_builder(no_iocp).switcher.weights.shape == (2,)  # (rho_g, rho_h) alone
-    # the named condition is main's episode; Algorithm 1's penalty has the keys of the
-    # rows run before the margin became the default
-    (named,) = episode_specs([CONDITIONS["iocp_margin"]], [100])
-    assert named.key == main["mpcbuilder"].key
-    (paper,) = episode_specs([CONDITIONS["paper_iocp_penalty"]], [100])
-    assert "iocp_margin" not in paper.builder and paper.key != named.key
-    assert make_builder(paper).switcher.weights.shape == (2,)
-    args = paper_table.parse_args(["--paper-iocp-penalty"])
+    main = episode_specs([CONDITIONS["main"]], [100])[0]
+    assert "iocp_margin" not in main.builder  # earlier rows keep their keys
+    assert make_builder(main).switcher.weights.shape == (2,)  # the paper's (rho_g, rho_h)
+    (spec,) = episode_specs([CONDITIONS["iocp_margin"]], [100])  # no direct method
+    assert spec.method == "mpcbuilder" and spec.builder["iocp_margin"] == 1.0
+    assert spec.key != main.key
+    assert float(make_builder(spec).switcher.weights["margin"]) == 1.0
+    args = paper_table.parse_args(["--iocp-margin"])
     conditions = paper_table.conditions_for(args)
-    assert [c.name for c in conditions] == ["main", "paper_iocp_penalty"]
-    assert [c.name for c in option_conditions(conditions)] == ["paper_iocp_penalty"]
+    assert [c.name for c in conditions] == ["main", "iocp_margin"]
+    assert [c.name for c in option_conditions(conditions)] == ["iocp_margin"]
 
 
 def test_the_abort_option_reaches_lvlm_mpcbuilder_only():

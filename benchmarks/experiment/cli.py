@@ -150,12 +150,7 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "--iocp-margin",
         action="store_true",
         help="add LVLM-MPCBuilder with an iOCP that aims 1 m inside the target's feasible "
-        "set (the default: its episodes are main's; beyond the paper)",
-    )
-    what.add_argument(
-        "--paper-iocp-penalty",
-        action="store_true",
-        help="add LVLM-MPCBuilder with Algorithm 1's iOCP penalty as written (no margin)",
+        "set (beyond the paper)",
     )
     what.add_argument(
         "--feasibility-menu",
@@ -372,8 +367,6 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["target_lane_abort"])
     if args.iocp_margin:
         out.append(CONDITIONS["iocp_margin"])
-    if args.paper_iocp_penalty:
-        out.append(CONDITIONS["paper_iocp_penalty"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

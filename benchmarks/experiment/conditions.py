@@ -107,8 +107,8 @@ class Condition:
       abort_only_for_target_lane: LVLM-MPCBuilder does not abort a lane change that fails
         only on its longitudinal constraints (:class:`~mpcbuilder.driving.MPCBuilder`).
       iocp_margin: LVLM-MPCBuilder's iOCP penalises ``max(0, g_B + margin)``: it aims this
-        far inside the target's feasible set [m] (:class:`~mpcbuilder.Switcher`); default
-        the highway builder's 1 m, 0: Algorithm 1's penalty on ``g_B``.
+        far inside the target's feasible set [m] (:class:`~mpcbuilder.Switcher`; 0: the
+        paper's penalty on ``g_B``).
     """
 
     name: str
@@ -127,7 +127,7 @@ class Condition:
     min_ess: float = 0.0
     abort_solves_keep: bool = False
     abort_only_for_target_lane: bool = False
-    iocp_margin: float = 1.0  # highway_setup.HIGHWAY_IOCP_MARGIN; a test checks they agree
+    iocp_margin: float = 0.0
 
 
 #: The paper's main setting (Table II).
@@ -257,24 +257,14 @@ TARGET_LANE_ABORT = Condition(
     abort_only_for_target_lane=True,
 )
 
-#: The iOCP margin, named: since the highway builder's default became this margin (the
-#: iOCP aims 1 m inside the target's feasible set), it is ``main`` and shares main's keys;
-#: kept so that the command that measured it still runs. Its rejections under the
-#: braking-leader ACC were openable gaps whose last metre the penalty's vanishing pull at
-#: the boundary did not close (docs/design/iocp.md).
+#: Beyond the paper: the iOCP aims 1 m inside the target's feasible set. Its rejections
+#: under the default ACC were openable gaps whose last metre the penalty's vanishing pull
+#: at the boundary did not close against J_A (docs/design/iocp.md).
 IOCP_MARGIN = Condition(
     "iocp_margin",
-    "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set (the default since "
-    "it was measured; beyond the paper)",
+    "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set (beyond the paper)",
     methods=("mpcbuilder",),
     iocp_margin=1.0,
-)
-#: Algorithm 1's penalty as written (no margin): the default before the margin.
-PAPER_IOCP_PENALTY = Condition(
-    "paper_iocp_penalty",
-    "LVLM-MPCBuilder's iOCP penalises g_B as Algorithm 1 writes it, with no margin",
-    methods=("mpcbuilder",),
-    iocp_margin=0.0,
 )
 
 CONDITIONS: dict[str, Condition] = {
@@ -295,7 +285,6 @@ CONDITIONS: dict[str, Condition] = {
         BRAKING_ABORT,
         TARGET_LANE_ABORT,
         IOCP_MARGIN,
-        PAPER_IOCP_PENALTY,
     )
 }
 

@@ -64,7 +64,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         min_ess=b.get("min_ess", 0.0),
         abort_solves_keep=b.get("abort_solves_keep", False),
         abort_only_for_target_lane=b.get("abort_only_for_target_lane", False),
-        iocp_margin=b.get("iocp_margin"),  # absent: Algorithm 1's penalty on g_B
+        iocp_margin=b.get("iocp_margin"),  # absent: the paper's penalty on g_B
         trig=b.get("trig", "xla"),
     )
 

@@ -104,8 +104,7 @@ def builder_identity(
             out["abort_solves_keep"] = True
         if condition.abort_only_for_target_lane:
             out["abort_only_for_target_lane"] = True
-        # Without the iOCP (n_max = 0) its margin is never read: no_iocp keeps its episodes.
-        if condition.iocp_margin and condition.n_max:
+        if condition.iocp_margin:
             out["iocp_margin"] = float(condition.iocp_margin)
     # Only when set: the keys of the rows run before these options stay as they were (an
     # absent leader_decel is the paper's constant-speed leader).

@@ -24,10 +24,10 @@ from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E40
 from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
 from planner import make_planner  # noqa: E402
 
-#: 5.5 s: a plan at t = 0 and one after the iOCP steps plus 30 control steps (the first,
-#: LANE_LEFT out of a lane whose leader is too close, goes as the lesser evil and is then
-#: aborted; with the highway builder's iOCP margin the second plan is at step 107).
-STEPS = 110
+#: 4 s: a plan at t = 0 and one after the iOCP steps plus 30 control steps (the first,
+#: LANE_LEFT out of a lane whose leader is too close, goes as the lesser evil: 42 assisted
+#: steps, so the second plan is at step 72).
+STEPS = 80
 
 
 def _model(body):

@@ -25,10 +25,9 @@ executed two lane changes into traffic and collided 3.6 s in (3.45 s in the AMD
 recording); LVLM-MPCBuilder (n_max = 100,
 the lesser-evil rule; re-recorded when those became the highway defaults) assisted one
 request, rejected one, aborted one lane change that turned infeasible, and drove the 15 s
-without contact. The recordings predate the braking-leader ACC's and the iOCP margin's
-becoming the defaults, so they are replayed with the ACC and the iOCP they were made with
-(:data:`RECORDED`: a constant-speed leader, Algorithm 1's penalty); the Intel one cannot
-be made again on the AMD machines of later sessions.
+without contact. The recordings predate the braking-leader ACC's becoming the default, so
+they are replayed with the ACC they were made with (:data:`RECORDED`: a constant-speed
+leader); the Intel one cannot be made again on the AMD machines of later sessions.
 """
 
 from __future__ import annotations
@@ -48,10 +47,8 @@ from benchmarks.experiment.planner_choice import PlannerChoice  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "data" / "smollm2"
-#: The condition the recordings were made in: main with the ACC and the iOCP it had then.
-RECORDED = dataclasses.replace(
-    MAIN, leader_decel=0.0, engage_at_safe_distance=False, iocp_margin=0.0
-)
+#: The condition the recordings were made in: main with the ACC it had then.
+RECORDED = dataclasses.replace(MAIN, leader_decel=0.0, engage_at_safe_distance=False)
 
 
 def machine_tag() -> str:

@@ -44,11 +44,6 @@ HIGHWAY_SPEED = 30.0
 #: The highway loop's iOCP step limit (5 s at 20 Hz; the paper's n_max is 50): 7 of the 9
 #: switches rejected at 50 were gaps the iOCP was still opening (``docs/design/iocp.md``).
 HIGHWAY_N_MAX = 100
-#: The highway loop's iOCP margin [m]: the iOCP penalises ``max(0, g_B + 1)`` (Algorithm
-#: 1: ``g_B``), whose pull does not vanish at the boundary. Under the braking-leader ACC its
-#: rejections were openable gaps closing too slowly; at 300 seeds the margin took assisted /
-#: rejected from 102 / 87 to 123 / 72 (``docs/design/iocp.md``).
-HIGHWAY_IOCP_MARGIN = 1.0
 
 
 #: Table I's forms the tuned configuration departs from, each revertible alone:
@@ -155,7 +150,7 @@ def highway_builder(
     rho: tuple[float, float] = (3.0, 3.0),
     rho_growth: float | None = None,
     include_target_cost: bool = False,
-    iocp_margin: float | None = HIGHWAY_IOCP_MARGIN,
+    iocp_margin: float | None = None,
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
     abort_solves_keep: bool = False,
@@ -178,11 +173,8 @@ def highway_builder(
       n_max: iOCP step limit (0: reject at once, the no-iOCP ablation); default
         :data:`HIGHWAY_N_MAX`, twice the paper's 50.
       rho: iOCP penalty coefficients.
-      rho_growth, include_target_cost, iocp_guard: the iOCP's options (see
+      rho_growth, include_target_cost, iocp_margin, iocp_guard: the iOCP's options (see
         :class:`MPCBuilder`).
-      iocp_margin: the iOCP's margin (see :class:`MPCBuilder`); default
-        :data:`HIGHWAY_IOCP_MARGIN` (1 m), a departure from Algorithm 1 (None: its penalty
-        on ``g_B``).
       lesser_evil: the switcher's lesser-evil rule, on by default here (a departure from
         Algorithm 2, see :class:`MPCBuilder`): without it, a lane change out of a lane
         whose leader is too close is refused for the very constraint it would escape,
