@@ -132,12 +132,12 @@ def _lane_change_slots(builder: Any, task: Any, obs: Any) -> Any:
     return lateral if isinstance(lateral, LaneChange) else None
 
 
-def _origin_leader(builder: Any, origin: int, obs: Any) -> Any:
-    """The ACC of keeping the origin lane, positions relative to the ego (None: no leader)."""
-    from mpcbuilder.driving import Task
+def _origin_leader(builder: Any, obs: Any) -> Any:
+    """The ACC of the ego's lane (the origin lane at a request), positions relative to the
+    ego (None: no leader)."""
     from mpcbuilder.primitives import AdaptiveCruise
 
-    acc = builder.assigner.assign(Task.keep(origin), obs).longitudinal
+    acc = builder.assigner.longitudinal(obs)  # the same for every task of this lane
     if not isinstance(acc, AdaptiveCruise):
         return None
     return dataclasses.replace(acc, x_lead=np.asarray(acc.x_lead) - obs.ego[0])
@@ -188,7 +188,7 @@ class Tracer:
                 )
                 reach = {"t_max": self.n_max * self.t_ctrl, "horizon": self.horizon}
                 self.open.openable = openable(*gap, **reach)
-                leader = _origin_leader(self.builder, task.lane, obs)
+                leader = _origin_leader(self.builder, obs)
                 self.open.openable_behind_leader = (
                     self.open.openable
                     if leader is None or not self.open.openable

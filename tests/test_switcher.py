@@ -369,7 +369,7 @@ def test_a_growing_rho_is_rho_times_growth_to_the_iocp_count():
     x0 = {k: np.float32(v) for k, v in X0.items()}
 
     # jitted: op by op, each of the ten solves traced and compiled its scans anew; jitted,
-    # the solves of one set of weight keys share one program (22 s -> 15 s here, contended)
+    # the solves of one set of weight keys share one program (18.7 s -> 10.6 s in the suite)
     step = jax.jit(switched_step, static_argnums=0)
 
     def solve(rho, n, kept=prev, **extra):

@@ -257,9 +257,10 @@ TARGET_LANE_ABORT = Condition(
     abort_only_for_target_lane=True,
 )
 
-#: Beyond the paper: the iOCP aims 1 m inside the target's feasible set. Its rejections
-#: under the default ACC were openable gaps whose last metre the penalty's vanishing pull
-#: at the boundary did not close against J_A (docs/design/iocp.md).
+#: Beyond the paper: the iOCP aims 1 m inside the target's feasible set, against the
+#: rejections of gaps closing too slowly under the default ACC. Measured, not the default:
+#: with it a regression scene's evasion passes 0.14 m from a car in the next lane
+#: (docs/design/iocp.md).
 IOCP_MARGIN = Condition(
     "iocp_margin",
     "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set (beyond the paper)",
