@@ -61,8 +61,18 @@ LATER_COUNTS = (
 SWITCH_COUNTS = ("lesser_evil", "aborted", "abort_declined")
 
 
-#: Per-episode minima shown as near misses: whole episode and over the iOCP's steps.
-NEAR_MISS = ("min_front_gap_m", "min_ttc_s", "min_front_gap_iocp_m", "min_ttc_iocp_s")
+#: Per-episode minima shown as near misses: whole episode and over the iOCP's steps (own
+#: lane's leader), and between bodies, any car (``metrics.CLEARANCE_NEAR_MISS``, written
+#: out: this module imports no JAX).
+NEAR_MISS = (
+    "min_front_gap_m",
+    "min_ttc_s",
+    "min_front_gap_iocp_m",
+    "min_ttc_iocp_s",
+    "min_clearance_m",
+    "min_ttc_path_s",
+    "min_clearance_iocp_m",
+)
 
 
 def worst(rows: Sequence[dict[str, Any]], field: str) -> tuple[float, int] | None:

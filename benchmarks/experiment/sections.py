@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from benchmarks.experiment.aggregate import SWITCH_COUNTS, inf_if_none
+from benchmarks.experiment.aggregate import NEAR_MISS, SWITCH_COUNTS, inf_if_none
 from benchmarks.experiment.conditions import METHOD_NAMES, METHODS, Condition
 from benchmarks.experiment.markdown import frac, mean_ci, num, pct, pct_ci, row
 
@@ -192,7 +192,8 @@ def metric_choices(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
 
 def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
     """The closest approach to the leader in the ego's own lane, per method: over whole
-    episodes and over MPC Builder's iOCP steps only, each with the seed it happened in."""
+    episodes and over MPC Builder's iOCP steps only, each with the seed it happened in;
+    then the clearance between bodies, any car (a second table)."""
 
     def cell(x):
         return "–" if x is None else f"{x[0]:.2f} (seed {x[1]})"
@@ -221,16 +222,26 @@ def near_misses(aggs: dict, conditions: Sequence[Condition]) -> list[str]:
         ),
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    return out + per_method(
+    out += per_method(
         aggs,
         conditions,
         lambda a: (
-            tuple(
-                cell(a[k])
-                for k in ("min_front_gap_m", "min_ttc_s", "min_front_gap_iocp_m", "min_ttc_iocp_s")
-            )
+            tuple(cell(a.get(k)) for k in NEAR_MISS[:4])
             + tuple("–" if a[k] is None else str(a[k]) for k in SWITCH_COUNTS)
         ),
+    )
+    out += [
+        "",
+        "Between the ego's body and **any car's**, blind to lanes (`min_clearance_m`: "
+        "heading-rotated 5 m x 2 m bodies in their bounding boxes, negative once the boxes "
+        "overlap; TTC of a car in the ego's path, ahead or behind): an evasion across a "
+        "line meets the cars it swerves towards, which the own-lane figures do not see.",
+        "",
+        row("condition", "method", "min clearance [m]", "min TTC [s]", "min clearance, iOCP [m]"),
+        "|---|---|---:|---:|---:|",
+    ]
+    return out + per_method(
+        aggs, conditions, lambda a: tuple(cell(a.get(k)) for k in NEAR_MISS[4:])
     )
 
 

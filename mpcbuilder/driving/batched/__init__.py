@@ -9,7 +9,8 @@ build, so that a batch of episodes in different tasks is one compiled, vmapped p
 :mod:`~.neighbours` (lane membership, leader, follower), :mod:`~.tasks` (a task as
 arrays), :mod:`~.templates` (the assigner's and composer's settings as a pytree),
 :mod:`~.assign` (the rules), :mod:`~.gaps` (the metric's bumper gaps and TTC in every
-lane, and the lane-change verdict at decision). Design and what is exact:
+lane, and the lane-change verdict at decision), :mod:`~.clearance` (the near-miss distance
+between bodies). Design and what is exact:
 ``docs/design/batched_builder.md``.
 """
 
@@ -23,6 +24,7 @@ from mpcbuilder.driving.batched.assign import (
     longitudinal,
     safety,
 )
+from mpcbuilder.driving.batched.clearance import body_clearance
 from mpcbuilder.driving.batched.gaps import (
     LaneGapArrays,
     lane_gaps,
@@ -44,6 +46,7 @@ __all__ = [
     "assign",
     "assign_batch",
     "assign_target_lane",
+    "body_clearance",
     "follower",
     "lane_gaps",
     "lane_of",

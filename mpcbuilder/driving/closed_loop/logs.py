@@ -68,6 +68,7 @@ def episode_logs(
             log.gaps.append(np.asarray(scene.gaps[k], float))
             log.gaps_nearest.append(np.asarray(scene.gaps_nearest[k], float))
             log.ttc.append(float(scene.ttc[k]))
+            log.clearance.append(np.asarray(scene.clearance[k], float))
             log.latency_s.append(wall_s / max(1, len(seeds) * steps))
             if r.planned[k]:
                 log.decisions.append(_decision(r, k, dt))
@@ -78,6 +79,7 @@ def episode_logs(
         log.gaps.append(np.asarray(end.gaps, float))
         log.gaps_nearest.append(np.asarray(end.gaps_nearest, float))
         log.ttc.append(float(end.ttc))
+        log.clearance.append(np.asarray(end.clearance, float))
         log.crashed, log.offroad = bool(final["crashed"][i]), bool(final["offroad"][i])
         stats = final["stats"][i]
         log.builder_stats = {n: int(v) for n, v in zip(STAT_NAMES, stats, strict=True)}

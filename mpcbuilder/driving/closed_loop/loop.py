@@ -29,7 +29,13 @@ import jax
 import jax.numpy as jnp
 
 from mpcbuilder._pytree import pytree_dataclass, static
-from mpcbuilder.driving.batched import lane_gaps, lane_of, nearest_centre_gaps, observe
+from mpcbuilder.driving.batched import (
+    body_clearance,
+    lane_gaps,
+    lane_of,
+    nearest_centre_gaps,
+    observe,
+)
 from mpcbuilder.driving.batched.gaps import unsafe_at_decision
 from mpcbuilder.driving.closed_loop.codes import ASSISTED, IDLE, lane_offset
 from mpcbuilder.driving.closed_loop.control import (
@@ -163,6 +169,7 @@ class SceneRecord(NamedTuple):
     gaps: Array  # (L, 2) front/rear, the metric's membership
     gaps_nearest: Array  # (L, 2), the controller's
     ttc: Array  # own lane
+    clearance: Array  # (2,) distance and TTC between bodies, any car
 
 
 class StepRecord(NamedTuple):
@@ -201,6 +208,7 @@ def scene_record(settings: LoopSettings, scene: Scene, road: Road) -> tuple[Scen
         jnp.stack([gaps.front, gaps.rear], axis=-1),
         nearest_centre_gaps(p),
         gaps.ttc[lane],
+        body_clearance(p),
     )
     return rec, p, gaps
 

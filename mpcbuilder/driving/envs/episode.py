@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from mpcbuilder.driving.commands import MPC_COMMANDS, Command
+from mpcbuilder.driving.envs.clearance import body_clearance
 from mpcbuilder.driving.envs.gaps import lane_gaps, nearest_centre_gaps, unsafe_at_decision
 from mpcbuilder.driving.envs.highway import HighwayAdapter, StepInfo
 from mpcbuilder.driving.feedback import SwitchStatus
@@ -124,6 +125,8 @@ class EpisodeLog:
     # differs from the metric's (body overlap): see mpcbuilder.driving.envs.gaps.
     gaps_nearest: list[np.ndarray] = dataclasses.field(default_factory=list)
     ttc: list[float] = dataclasses.field(default_factory=list)
+    # (distance, ttc) between the ego's body and the nearest car's: envs.clearance
+    clearance: list[np.ndarray] = dataclasses.field(default_factory=list)
     latency_s: list[float] = dataclasses.field(default_factory=list)
     decisions: list[DecisionRecord] = dataclasses.field(default_factory=list)
     crashed: bool = False
@@ -143,6 +146,7 @@ class EpisodeLog:
             "gaps": np.asarray(self.gaps),
             "gaps_nearest": np.asarray(self.gaps_nearest),
             "ttc": np.asarray(self.ttc),
+            "clearance": np.asarray(self.clearance).reshape(-1, 2),
             "latency_s": np.asarray(self.latency_s),
         }
 
@@ -331,6 +335,7 @@ def _record_scene(log: EpisodeLog, obs: Observation) -> None:
     log.gaps.append(np.array([[g.front_gap, g.rear_gap] for g in gaps]))
     log.gaps_nearest.append(np.array([nearest_centre_gaps(obs, i) for i in range(obs.n_lanes)]))
     log.ttc.append(gaps[obs.ego_lane].ttc_front)
+    log.clearance.append(np.array(body_clearance(obs)))
 
 
 def _finished(log: EpisodeLog, info: StepInfo) -> bool:

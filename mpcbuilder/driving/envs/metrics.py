@@ -30,6 +30,11 @@ half across the line counts as a neighbour on both sides. The controller's assig
 the nearest lane centre instead (``|y_car - y_L| <= 2`` m, one lane per car:
 :func:`~mpcbuilder.driving.envs.gaps.nearest_centre_gaps`). Where they differ it shows in
 the ``membership_*`` counts of :func:`summarize` and in each event's ``min_gap_nearest``.
+
+**Near misses.** To the own lane's leader (``min_front_gap_m``, ``min_ttc_s``), and between
+the ego's body and any car's, blind to lanes (``min_clearance_m``, ``min_ttc_path_s``,
+:func:`clearance_near_misses`): an evasion across a line meets the cars it swerves
+towards, which the own lane's figures do not see.
 """
 
 from __future__ import annotations
@@ -217,6 +222,32 @@ def _min_where(values: np.ndarray, mask: np.ndarray) -> float:
     return float(np.min(picked)) if picked.size else math.inf
 
 
+def clearance_near_misses(log: EpisodeLog) -> dict[str, float | None]:
+    """Closest approaches of the ego's body to any car's, blind to lanes
+    (:func:`~mpcbuilder.driving.envs.clearance.body_clearance` of every recorded scene).
+
+    Returns (None each for a log without :attr:`EpisodeLog.clearance`):
+      min_clearance_m: the smallest distance between the ego's body and a car's [m] over
+        the whole episode (negative: the bounding boxes overlapped; ``inf``: no car).
+      min_ttc_path_s: the smallest time-to-collision of a car in the ego's path, ahead or
+        behind [s] (``inf``: none ever closing).
+      min_clearance_iocp_m: ``min_clearance_m`` over the iOCP's steps only.
+    """
+    arr = log.arrays()
+    c = arr["clearance"]
+    if len(c) != len(arr["ego"]) or not len(c):
+        return dict.fromkeys(CLEARANCE_NEAR_MISS)
+    return {
+        "min_clearance_m": float(np.min(c[:, 0])),
+        "min_ttc_path_s": float(np.min(c[:, 1])),
+        "min_clearance_iocp_m": _min_where(c[:, 0], arr["status"] == 1),
+    }
+
+
+#: The keys of :func:`clearance_near_misses`.
+CLEARANCE_NEAR_MISS = ("min_clearance_m", "min_ttc_path_s", "min_clearance_iocp_m")
+
+
 def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[str, Any]:
     """Per-episode metrics as a JSON-ready dict.
 
@@ -230,7 +261,8 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
     :func:`membership_disagreements`) and ``idle_in_lane_change*`` (see
     :func:`idle_in_lane_change`) make the controller's choices visible where the metric's
     definitions differ from them. ``min_front_gap_iocp_m`` and ``min_ttc_iocp_s`` are the
-    own-lane near-miss figures over the iOCP's steps only (``inf`` without any).
+    own-lane near-miss figures over the iOCP's steps only (``inf`` without any); the
+    ``*clearance*`` and ``min_ttc_path_s`` ones (:func:`clearance_near_misses`) any car.
     """
     arr = log.arrays()
     ego, u = arr["ego"], arr["u"]
@@ -284,6 +316,7 @@ def summarize(log: EpisodeLog, lane_centers: np.ndarray, n_steps: int) -> dict[s
         # near misses while MPC Builder's iOCP steers (status 1), own lane's leader
         "min_front_gap_iocp_m": _min_where(own_front, arr["status"] == 1),
         "min_ttc_iocp_s": _min_where(arr["ttc"], arr["status"] == 1),
+        **clearance_near_misses(log),
         "rms_jerk_mps3": float(np.sqrt(np.mean(jerk**2))) if jerk.size else 0.0,
         "controller_latency_ms": latency_percentiles_ms(arr["latency_s"]),
         "planner_latency_ms": latency_percentiles_ms(
