@@ -424,3 +424,21 @@ def test_near_misses_over_the_whole_episode_and_over_iocp_steps():
     log.status = [0] * 5  # no iOCP step: no figure
     m = summarize(log, LANES, n_steps=5)
     assert m["min_front_gap_iocp_m"] == math.inf and m["min_ttc_iocp_s"] == math.inf
+
+
+def test_clearance_near_misses_read_every_scene_and_the_iocp_steps():
+    # The same 5 steps. Clearance per scene (distance, TTC): (6, inf), (0.4, 3), (2, 0.8),
+    # (1, inf), (5, 2), (3, 1.2). Whole episode: min distance 0.4 (scene 1, where the own
+    # lane's gap is 12 m: a car the own-lane figures do not see), min TTC 0.8 (scene 2,
+    # another car). iOCP steps k = 1, 2: min(0.4, 2) = 0.4; with k = 2 alone, 2.
+    gaps = [[[20.0, 20.0], [f, 20.0], [20.0, 20.0]] for f in (30.0, 12.0, 9.0, 7.0, 15.0, 3.0)]
+    log = _log([4.0] * 6, gaps, [1] * 5)
+    log.clearance = [[6.0, INF], [0.4, 3.0], [2.0, 0.8], [1.0, INF], [5.0, 2.0], [3.0, 1.2]]
+    log.status = [0, 1, 1, 0, 0]
+    m = summarize(log, LANES, n_steps=5)
+    assert (m["min_clearance_m"], m["min_ttc_path_s"], m["min_clearance_iocp_m"]) == (0.4, 0.8, 0.4)
+    log.status = [0, 0, 1, 0, 0]
+    assert summarize(log, LANES, n_steps=5)["min_clearance_iocp_m"] == 2.0
+    log.clearance = []  # a log recorded without the figure: None, not a number
+    m = summarize(log, LANES, n_steps=5)
+    assert m["min_clearance_m"] is None and m["min_ttc_path_s"] is None

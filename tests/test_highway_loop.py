@@ -86,6 +86,11 @@ def test_idle_in_congestion_without_collision():
     # settles in lane 2, so the metric records no lane change; lane 2's bumper gaps while
     # it is across stay above 25 m.
     assert m["min_front_gap_m"] > 1.0
+    # Blind to lanes, the closest approach is on the way back, not in lane 2: at step 83
+    # the ego, turned by -0.148 rad, passes 0.08 m (bounding boxes) from lane 1's follower,
+    # 5.05 m behind and 2.43 m aside, which the centre-to-centre keep-out ellipse allows.
+    # SurroundingVehicles(heading=...) (turned_bodies) keeps 0.36 m here.
+    assert 0.0 < m["min_clearance_m"] < 0.3
     arr = log.arrays()
     y, lane2 = arr["ego"][:, 1], arr["gaps"][:, 2, :]
     across = y > 6.0

@@ -486,6 +486,38 @@ def test_ellipse_covers_a_collision_and_allows_a_car_alongside(make_stage, evalu
     close(evaluate(model, stage)[1][0], 2.0)  # forbids driving alongside
 
 
+def test_a_turned_body_grows_the_keep_out_region(make_stage, evaluate):
+    # The seed-3 regression scene's closest step: the ego turned by -0.148 rad, a car
+    # 5.05 m behind and 2.43 m to the side, straight (vy = 0). Centre to centre:
+    # 8 (1 - sqrt((5.05/8)^2 + (2.43/3)^2)) = 8 (1 - sqrt(0.398477 + 0.6561)) = -0.2154,
+    # satisfied, while the turned body's corner is 8 cm from the car's. With the heading,
+    # the ego's box grows by 2.5 cos + 1 sin - 2.5 = 0.12013 along x and 2.5 sin + 1 cos - 1
+    # = 0.35772 along y (cos 0.148 = 0.98907, sin 0.148 = 0.14746): 8 (1 - sqrt(
+    # (4.92987/8)^2 + (2.07228/3)^2)) = 8 (1 - sqrt(0.379737 + 0.477150)) = 0.5945.
+    # A car turned by atan2(3, 4) (sin 0.6, cos 0.8) grows by 2 + 0.6 - 2.5 = 0.1 and
+    # 1.5 + 0.8 - 1 = 1.3: 8 (1 - sqrt((9.9/8)^2 + (2.7/3)^2)) for one 10 m ahead, 4 m aside.
+    ego = {**EGO_AT_ORIGIN, "y": 2.43, "theta": -0.148}
+    slots = dict(x=[-5.05, 10.0], y=[0.0, -1.57], vx=[17.0, 4.0], vy=[0.0, 3.0])
+    blind = SurroundingVehicles(n_slots=2, active=[True, True], **slots)
+    turned = SurroundingVehicles(n_slots=2, active=[True, True], heading="theta", **slots)
+    g_blind = evaluate(*_pv_stage(blind, make_stage, ego))[1]
+    g_turned = evaluate(*_pv_stage(turned, make_stage, ego))[1]
+    close(g_blind[0], -0.2154, atol=1e-3)
+    close(g_turned[0], 0.5945, atol=1e-3)
+    dx, dy = 10.0 - 0.12013 - 0.1, 4.0 - 0.35772 - 1.3
+    close(g_turned[1], 8.0 * (1.0 - math.sqrt((dx / 8) ** 2 + (dy / 3) ** 2)), atol=1e-4)
+    assert turned.required_states() == {"x": (), "y": (), "theta": ()}
+    # straight bodies: the same region
+    straight = {**EGO_AT_ORIGIN, "y": 2.43}
+    still = dict(slots, vy=[0.0, 0.0])
+    a = SurroundingVehicles(n_slots=2, active=[True, True], **still)
+    b = SurroundingVehicles(n_slots=2, active=[True, True], heading="theta", **still)
+    close(
+        evaluate(*_pv_stage(a, make_stage, straight))[1],
+        evaluate(*_pv_stage(b, make_stage, straight))[1],
+    )
+
+
 def test_surrounding_vehicles_constant_velocity_model_and_names(make_stage, evaluate):
     pv = SurroundingVehicles(
         n_slots=2,

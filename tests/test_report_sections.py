@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from benchmarks.experiment.aggregate import optional_total, worst
+from benchmarks.experiment.aggregate import NEAR_MISS, optional_total, worst
 from benchmarks.experiment.conditions import CONDITIONS, literal_part_condition
 from benchmarks.experiment.sections import metric_choices, near_misses
 
@@ -13,6 +13,12 @@ ROWS = [  # three episodes; None is how the JSONL writes inf
     {"seed": 101, "min_front_gap_m": 1.3, "min_front_gap_iocp_m": 2.0, "idle_in_lane_change": 0},
     {"seed": 102, "min_front_gap_m": 4.0, "min_front_gap_iocp_m": 1.8},  # an older row
 ]
+
+
+def test_the_report_reads_every_near_miss_figure_of_the_metrics():
+    from mpcbuilder.driving.envs.metrics import CLEARANCE_NEAR_MISS
+
+    assert NEAR_MISS[4:] == CLEARANCE_NEAR_MISS  # aggregate.py writes them out (no JAX)
 
 
 def test_worst_is_the_smallest_finite_value_with_its_seed():
@@ -29,6 +35,9 @@ def test_near_miss_and_definition_tables_show_the_worst_case_and_dashes_for_old_
         "min_ttc_s": (0.27, 121),
         "min_front_gap_iocp_m": None,
         "min_ttc_iocp_s": None,
+        "min_clearance_m": (0.08, 3),
+        "min_ttc_path_s": (0.3, 3),
+        "min_clearance_iocp_m": None,
         "lane_changes_unfinished": 2,
         "idle_in_lane_change": None,
         "idle_in_lane_change_unsafe": None,
@@ -45,6 +54,11 @@ def test_near_miss_and_definition_tables_show_the_worst_case_and_dashes_for_old_
     assert (
         "| `main` | LVLM-MPCBuilder | 1.30 (seed 101) | 0.27 (seed 121) | – | – | 3 | 1 | – |"
         in lines
+    )
+    assert "| `main` | LVLM-MPCBuilder | 0.08 (seed 3) | 0.30 (seed 3) | – |" in lines
+    old_run = {k: v for k, v in agg.items() if "clearance" not in k and "path" not in k}
+    assert "| `main` | LVLM-MPCBuilder | – | – | – |" in near_misses(
+        {("main", "mpcbuilder"): old_run}, [CONDITIONS["main"]]
     )
     lines = metric_choices(aggs, [CONDITIONS["main"]])
     assert "| `main` | LVLM-MPCBuilder | 2 | – | – | ∞ | 7 | 1 | 0 |" in lines

@@ -153,6 +153,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "set (beyond the paper)",
     )
     what.add_argument(
+        "--turned-bodies",
+        action="store_true",
+        help="add both MPC methods with a keep-out region that accounts for the bodies' "
+        "headings (beyond the paper)",
+    )
+    what.add_argument(
         "--feasibility-menu",
         action="store_true",
         help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
@@ -367,6 +373,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["target_lane_abort"])
     if args.iocp_margin:
         out.append(CONDITIONS["iocp_margin"])
+    if args.turned_bodies:
+        out.append(CONDITIONS["turned_bodies"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

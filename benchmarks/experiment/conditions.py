@@ -109,6 +109,9 @@ class Condition:
       iocp_margin: LVLM-MPCBuilder's iOCP penalises ``max(0, g_B + margin)``: it aims this
         far inside the target's feasible set [m] (:class:`~mpcbuilder.Switcher`; 0: the
         paper's penalty on ``g_B``).
+      turned_bodies: both MPC methods' keep-out region around the surrounding vehicles
+        accounts for the bodies' headings (``SurroundingVehicles(heading="theta")``;
+        False: centre to centre, blind to heading).
     """
 
     name: str
@@ -128,6 +131,7 @@ class Condition:
     abort_solves_keep: bool = False
     abort_only_for_target_lane: bool = False
     iocp_margin: float = 0.0
+    turned_bodies: bool = False
 
 
 #: The paper's main setting (Table II).
@@ -268,6 +272,15 @@ IOCP_MARGIN = Condition(
     iocp_margin=1.0,
 )
 
+#: Beyond the paper: the keep-out ellipse grows with the bodies' headings. Against the
+#: near misses of a turned ego, whose corner the centre-to-centre ellipse does not cover.
+TURNED_BODIES = Condition(
+    "turned_bodies",
+    "both MPC methods' keep-out region accounts for the bodies' headings (beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    turned_bodies=True,
+)
+
 CONDITIONS: dict[str, Condition] = {
     c.name: c
     for c in (
@@ -286,6 +299,7 @@ CONDITIONS: dict[str, Condition] = {
         BRAKING_ABORT,
         TARGET_LANE_ABORT,
         IOCP_MARGIN,
+        TURNED_BODIES,
     )
 }
 

@@ -62,6 +62,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         engage_at_safe_distance=b.get("engage_at_safe_distance", False),
         predict_leader_braking=b.get("predict_leader_braking", False),
         min_ess=b.get("min_ess", 0.0),
+        turned_bodies=b.get("turned_bodies", False),
         abort_solves_keep=b.get("abort_solves_keep", False),
         abort_only_for_target_lane=b.get("abort_only_for_target_lane", False),
         iocp_margin=b.get("iocp_margin"),  # absent: the paper's penalty on g_B

@@ -117,6 +117,8 @@ def builder_identity(
         out["predict_leader_braking"] = True
     if condition.min_ess:
         out["min_ess"] = float(condition.min_ess)
+    if condition.turned_bodies:
+        out["turned_bodies"] = True
     if trig != "xla":
         out["trig"] = trig
     return out

@@ -30,6 +30,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         "abort_solves_keep",
         "abort_only_for_target_lane",
         "iocp_margin",
+        "turned_bodies",
     )
     return [
         c

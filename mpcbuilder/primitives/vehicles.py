@@ -33,6 +33,13 @@ class SurroundingVehicles(Primitive):
       centre to centre. It covers the collision rectangle (|dx| < 5, |dy| < 2) and allows a
       car alongside at 4 m; ``g`` is in metres of longitudinal intrusion on the centre line.
 
+    Both are centre to centre and blind to heading, so a body turned by ``theta`` reaches
+    ``L/2 |sin theta|`` further sideways than the region assumes (0.37 m at 0.15 rad, a
+    lane change's heading for 5 m cars). With ``heading`` naming the ego's heading state,
+    each axis's distance first loses how much the two bodies' bounding boxes grew by
+    turning (the ego by its heading, a car by ``atan2(vy, vx)``), so the region that
+    covered the straight cars covers the turned ones too; straight, nothing changes.
+
     State names are prefixed with ``name`` (``pv_x``, ``pv_y``, ``pv_vx``, ``pv_vy``),
     so two groups with different names can be composed.
 
@@ -43,6 +50,10 @@ class SurroundingVehicles(Primitive):
       axes: semi-axes of the ellipse form [m], default ``(8, 3)``.
       n_slots: number of slots (static), default 6 (the paper's maximum).
       shape: ``"ellipse"`` or ``"euclidean"`` (static).
+      heading: the ego state holding its heading [rad], e.g. ``"theta"`` of
+        :class:`~mpcbuilder.primitives.KinematicBicycle`, to account for turned bodies;
+        None (default) for the centre-to-centre region (static).
+      body: ``(length, width)`` of the cars' bodies [m] for ``heading``, default (5, 2).
     """
 
     x: Array | None = None
@@ -52,9 +63,11 @@ class SurroundingVehicles(Primitive):
     active: Array | None = None
     d_safe: Array = 6.0
     axes: Array = ELLIPSE_AXES
+    body: Array = (5.0, 2.0)
     n_slots: int = static(6)
     shape: Literal["ellipse", "euclidean"] = static("ellipse")
     name: str = static("pv")
+    heading: str | None = static(None)
 
     def __post_init__(self) -> None:
         if self.shape not in ("ellipse", "euclidean"):
@@ -64,11 +77,12 @@ class SurroundingVehicles(Primitive):
                 object.__setattr__(self, f, np.zeros((self.n_slots,), np.float32))
         if self.active is None:
             object.__setattr__(self, "active", np.zeros((self.n_slots,), bool))
-        convert_fields(self, ("x", "y", "vx", "vy", "d_safe", "axes"), bools=("active",))
+        convert_fields(self, ("x", "y", "vx", "vy", "d_safe", "axes", "body"), bools=("active",))
         cls = type(self).__name__
         for f in ("x", "y", "vx", "vy", "active"):
             check_shape(cls, f, getattr(self, f), (self.n_slots,))
         check_shape(cls, "axes", self.axes, (2,))
+        check_shape(cls, "body", self.body, (2,))
 
     def _names(self) -> tuple[str, str, str, str]:
         n = self.name
@@ -78,7 +92,10 @@ class SurroundingVehicles(Primitive):
         return {k: (self.n_slots,) for k in self._names()}
 
     def required_states(self) -> dict[str, Shape]:
-        return {"x": (), "y": ()}
+        out = {"x": (), "y": ()}
+        if self.heading is not None:
+            out[self.heading] = ()
+        return out
 
     def inequality_names(self) -> tuple[str, ...]:
         return tuple(f"slot[{i}]" for i in range(self.n_slots))
@@ -93,14 +110,30 @@ class SurroundingVehicles(Primitive):
 
     def distance_margin(self, s: Stage) -> Array:
         """Per-slot ``g`` before masking (positive inside the keep-out region)."""
-        kx, ky, _, _ = self._names()
+        kx, ky, kvx, kvy = self._names()
         dx = s.x["x"] - s.x[kx]
         dy = s.x["y"] - s.x[ky]
+        if self.heading is not None:
+            ego_x, ego_y = self._growth(s.x[self.heading])
+            car_x, car_y = self._growth(jnp.arctan2(s.x[kvy], s.x[kvx]))
+            dx = jnp.maximum(jnp.abs(dx) - (ego_x + car_x), 0.0)
+            dy = jnp.maximum(jnp.abs(dy) - (ego_y + car_y), 0.0)
         if self.shape == "euclidean":
             return self.d_safe - jnp.sqrt(dx * dx + dy * dy + 1e-12)
         a, b = self.axes[0], self.axes[1]
         r = jnp.sqrt((dx / a) ** 2 + (dy / b) ** 2 + 1e-12)
         return a * (1.0 - r)
+
+    def _growth(self, theta: Array) -> tuple[Array, Array]:
+        """How much a body's bounding box grows along x and y when turned by ``theta``
+        (never negative: turning a 5 m x 2 m body by more than 0.8 rad shortens its
+        x-extent, which is not counted)."""
+        half_l, half_w = self.body[0] / 2, self.body[1] / 2
+        c, s = jnp.abs(jnp.cos(theta)), jnp.abs(jnp.sin(theta))
+        return (
+            jnp.maximum(half_l * c + half_w * s - half_l, 0.0),
+            jnp.maximum(half_l * s + half_w * c - half_w, 0.0),
+        )
 
     def inequality(self, s: Stage) -> Array:
         return jnp.where(self.active, self.distance_margin(s), -1.0)

@@ -23,7 +23,6 @@ from mpcbuilder.driving.batched import (  # noqa: E402
     Perceived,
     lane_gaps,
     nearest_centre_gaps,
-    observe,
     unsafe_at_decision,
 )
 from mpcbuilder.driving.commands import Command  # noqa: E402
@@ -207,38 +206,6 @@ def test_unsafe_at_decision_by_hand():
 #: ``(scenario keywords, seeds, policy steps at which the scene is read, the ego's (a, delta))``
 #: the paper's congested scenario, driving straight and then steering right (cars straddle
 #: lines mid-manoeuvre, the ego among them), and the lighter one.
-DRIVES = (({}, (0, 1), (0, 10, 20), (1.5, 0.0)), ({"density": 1.0}, (3,), (5, 15), (0.0, 0.02)))
-SLOTS = 48  # one shape for every scene (the congested scenario has 41 vehicles)
-
-
-@pytest.fixture(scope="module")
-def scenes():
-    """``(obs, perceived)`` pairs: the host's observation and the float64 JAX one."""
-    pytest.importorskip("highway_env")
-    from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
-    from mpcbuilder.driving.traffic import scene_from_env
-
-    out = []
-    for kwargs, seeds, snapshots, action in DRIVES:
-        config = HighwayConfig(**kwargs)
-        adapter = HighwayAdapter(config)
-        try:
-            for seed in seeds:
-                obs = adapter.reset(seed=seed)
-                for k in range(max(snapshots) + 1):
-                    if k in snapshots:
-                        with jax.enable_x64(True):
-                            scene, road = scene_from_env(adapter.unwrapped, slots=SLOTS)
-                            p = observe(scene, road, config.perception_range)
-                        out.append((obs, p))
-                    if adapter.done:
-                        break
-                    obs, _ = adapter.step(*action)
-        finally:
-            adapter.close()
-    return out
-
-
 LANE_GAPS = jax.jit(lane_gaps)
 NEAREST = jax.jit(nearest_centre_gaps)
 UNSAFE = jax.jit(unsafe_at_decision)

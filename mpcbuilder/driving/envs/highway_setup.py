@@ -100,6 +100,7 @@ def highway_assigner(
     leader_decel: float | None = None,
     engage_at_safe_distance: bool | None = None,
     predict_leader_braking: bool = False,
+    turned_bodies: bool = False,
 ) -> HighwayAssigner:
     """The Section V-A assigner with the highway loop's primitive settings.
 
@@ -118,6 +119,9 @@ def highway_assigner(
         None: True, or False when ``braking_leader`` is taken literally.
       predict_leader_braking: the ACC predicts its leader at the leader's measured
         braking (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
+      turned_bodies: the surrounding vehicles' keep-out region accounts for the bodies'
+        headings (:class:`~mpcbuilder.primitives.SurroundingVehicles` with ``heading``;
+        False: centre to centre, blind to heading).
     """
     parts = literal_parts(literal)
     gap = "time_gap" in parts
@@ -133,7 +137,9 @@ def highway_assigner(
             leader_decel=leader_decel,
         ),
         vehicles=SurroundingVehicles(
-            n_slots=n_slots, shape="euclidean" if "euclidean" in parts else "ellipse"
+            n_slots=n_slots,
+            shape="euclidean" if "euclidean" in parts else "ellipse",
+            heading="theta" if turned_bodies else None,
         ),
         engage_at_safe_distance=engage_at_safe_distance,
         predict_leader_braking=predict_leader_braking,
