@@ -14,9 +14,11 @@ builder and offline planner; ``--condition`` names one of its conditions) and wr
   the iOCP count, MPPI's effective sample size (1: the weight on one sample, whose noise
   is the input applied), the violated constraint, the lesser-evil abort test on the steps
   that ran it (taken or declined, and the excess of the lane change and of keeping the
-  origin lane it compared), and the ACC's leader as the assigner gave
+  origin lane it compared), the ACC's leader as the assigner gave
   it (centre-to-centre gap, speed) with the safety distance ``d_safe(v)`` for a leader at
-  constant speed and for one braking at ``--leader-decel``;
+  constant speed and for one braking at ``--leader-decel``, and the clearance between the
+  ego's body and the nearest car's with the TTC of a car in its path
+  (:mod:`mpcbuilder.driving.envs.clearance`);
 - ``trace_<seed>_<condition>.png``: speeds, gap against both safety distances, the
   acceleration and MPPI's ESS, with the switcher's iOCP steps shaded;
 - with ``--gif SECONDS``, ``trace_<seed>_<condition>.gif``: highway-env's view of the
@@ -61,6 +63,8 @@ COLUMNS = (
     "lead_v",
     "d_safe_constant",
     "d_safe_braking",
+    "clearance",
+    "ttc_path",
 )
 
 
@@ -94,8 +98,10 @@ class LeaderTrace:
         self.rows: list[dict[str, Any]] = []
 
     def __call__(self, adapter: Any, obs: Any, report: Any, log: Any) -> None:
+        from mpcbuilder.driving.envs.clearance import body_clearance
+
         k = len(log.u) - 1
-        lon = self.assigner.longitudinal(obs)
+        lon = self.assigner.longitudinal(obs, report.task)
         has_leader = hasattr(lon, "x_lead")
         ego = obs.ego
         row = {
@@ -119,6 +125,7 @@ class LeaderTrace:
             "lead_v": float(lon.v_lead) if has_leader else np.nan,
             "d_safe_constant": np.nan,
             "d_safe_braking": np.nan,
+            **dict(zip(("clearance", "ttc_path"), body_clearance(obs), strict=True)),
         }
         if has_leader:
             for name, acc in (("constant", self.constant), ("braking", self.braking)):

@@ -35,6 +35,29 @@ def test_acc_switch_uses_speed_dependent_gap():
     assert type(assigner.longitudinal(obs_with([(71.0, 4.0, 20.0, 0.0)]))) is ConstantSpeed
 
 
+def test_a_kept_lane_s_nearer_leader_is_the_acc_s_with_task_lane_leader():
+    # The ego at y = 2.6, past the line (nearest lane 1) on its way back to lane 0, whose
+    # leader is 8 m ahead; lane 1's is 28 m ahead.
+    ego = (0.0, 2.6, -0.1, 25.0)
+    obs = obs_with([(8.0, 0.0, 20.0, 0.0), (28.0, 4.0, 20.0, 0.0)], ego=ego)
+    paper, kept = HighwayAssigner(), HighwayAssigner(task_lane_leader=True)
+    assert float(paper.longitudinal(obs, Task.keep(0)).x_lead) == 28.0  # the ego's lane
+    assert float(kept.longitudinal(obs, Task.keep(0)).x_lead) == 8.0
+    assert kept.leader_lane(obs, Task.keep(0)) == 0
+    # keeping the ego's lane, a lane change, no task: the ego's lane as before
+    assert float(kept.longitudinal(obs, Task.keep(1)).x_lead) == 28.0
+    assert float(kept.longitudinal(obs, Task(Command.LANE_RIGHT, 2, 1)).x_lead) == 28.0
+    assert float(kept.longitudinal(obs).x_lead) == 28.0
+    # the kept lane's leader farther ahead than the ego lane's: the ego lane's
+    far = obs_with([(35.0, 0.0, 20.0, 0.0), (28.0, 4.0, 20.0, 0.0)], ego=ego)
+    assert float(kept.longitudinal(far, Task.keep(0)).x_lead) == 28.0
+    # no leader in the ego's lane: the kept lane's
+    alone = obs_with([(8.0, 0.0, 20.0, 0.0)], ego=ego)
+    assert type(paper.longitudinal(alone, Task.keep(0))) is ConstantSpeed
+    assert float(kept.longitudinal(alone, Task.keep(0)).x_lead) == 8.0
+    assert float(kept.assign(Task.keep(0), alone).longitudinal.x_lead) == 8.0
+
+
 def test_leader_must_be_ahead_in_the_ego_lane():
     assigner = HighwayAssigner()
     # Behind the ego, and ahead but in the next lane: neither is a leader.

@@ -159,6 +159,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "headings (beyond the paper)",
     )
     what.add_argument(
+        "--task-lane-leader",
+        action="store_true",
+        help="add both MPC methods with an ACC that follows the kept lane's leader when it "
+        "is nearer than the ego lane's (beyond the paper)",
+    )
+    what.add_argument(
         "--feasibility-menu",
         action="store_true",
         help="add LVLM-MPCBuilder with MPC Builder's feasibility menu in view of the "
@@ -375,6 +381,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["iocp_margin"])
     if args.turned_bodies:
         out.append(CONDITIONS["turned_bodies"])
+    if args.task_lane_leader:
+        out.append(CONDITIONS["task_lane_leader"])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

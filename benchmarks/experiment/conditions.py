@@ -112,6 +112,8 @@ class Condition:
       turned_bodies: both MPC methods' keep-out region around the surrounding vehicles
         accounts for the bodies' headings (``SurroundingVehicles(heading="theta")``;
         False: centre to centre, blind to heading).
+      task_lane_leader: both MPC methods' ACC follows a kept lane's leader when it is
+        nearer than the ego lane's (``HighwayAssigner.task_lane_leader``).
     """
 
     name: str
@@ -132,6 +134,7 @@ class Condition:
     abort_only_for_target_lane: bool = False
     iocp_margin: float = 0.0
     turned_bodies: bool = False
+    task_lane_leader: bool = False
 
 
 #: The paper's main setting (Table II).
@@ -281,6 +284,15 @@ TURNED_BODIES = Condition(
     turned_bodies=True,
 )
 
+#: Beyond the paper: a keep-lane task's ACC follows its own lane's leader while the ego is
+#: across the line (back from an evasion), not only the leader of the lane nearest the ego.
+TASK_LANE_LEADER = Condition(
+    "task_lane_leader",
+    "both MPC methods' ACC follows the kept lane's leader when nearer (beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    task_lane_leader=True,
+)
+
 CONDITIONS: dict[str, Condition] = {
     c.name: c
     for c in (
@@ -300,6 +312,7 @@ CONDITIONS: dict[str, Condition] = {
         TARGET_LANE_ABORT,
         IOCP_MARGIN,
         TURNED_BODIES,
+        TASK_LANE_LEADER,
     )
 }
 

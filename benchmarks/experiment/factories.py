@@ -63,6 +63,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         predict_leader_braking=b.get("predict_leader_braking", False),
         min_ess=b.get("min_ess", 0.0),
         turned_bodies=b.get("turned_bodies", False),
+        task_lane_leader=b.get("task_lane_leader", False),
         abort_solves_keep=b.get("abort_solves_keep", False),
         abort_only_for_target_lane=b.get("abort_only_for_target_lane", False),
         iocp_margin=b.get("iocp_margin"),  # absent: the paper's penalty on g_B

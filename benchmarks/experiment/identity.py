@@ -119,6 +119,8 @@ def builder_identity(
         out["min_ess"] = float(condition.min_ess)
     if condition.turned_bodies:
         out["turned_bodies"] = True
+    if condition.task_lane_leader:
+        out["task_lane_leader"] = True
     if trig != "xla":
         out["trig"] = trig
     return out

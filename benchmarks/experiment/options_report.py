@@ -31,6 +31,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         "abort_only_for_target_lane",
         "iocp_margin",
         "turned_bodies",
+        "task_lane_leader",
     )
     return [
         c

@@ -358,6 +358,11 @@ def definitions(steps_label: str) -> list[str]:
         "check found infeasible and that the iOCP then made feasible / that it gave up on "
         "after n_max steps (n_max = 0: at once). Re-instantiating the same task is no switch.",
         "- **Min TTC**: gap to the leader in the ego's lane / closing speed, while closing.",
+        "- **Min clearance**: the distance between the ego's body and the nearest car's, "
+        "whatever its lane: each 5 m x 2 m body, turned by its heading, in its axis-aligned "
+        "bounding box, and the distance between the boxes (negative when they overlap; "
+        "positive proves no contact). Its TTC is that of a car in the ego's path (the boxes "
+        "overlapping sideways), ahead or behind (`mpcbuilder.driving.envs.clearance`).",
         "- **RMS jerk**: of the applied acceleration's finite differences.",
         "- **Planner failures**: planning steps where the planner fell back to keeping the "
         "current task (timeout, unparsable answer); never for the offline planner.",

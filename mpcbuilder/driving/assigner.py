@@ -79,6 +79,11 @@ class HighwayAssigner:
         braking is trusted: a measured acceleration held over the horizon would predict a
         leader farther ahead than it may be. Default False (Table I's constant-speed
         leader); True needs observations that carry accelerations.
+      task_lane_leader: for a task that keeps a lane other than the ego's nearest (the
+        ego across the line, on its way back from an evasion), the ACC follows whichever
+        of the two lanes' leaders is nearer (:meth:`leader_lane`). Default False (the
+        ego's lane only: a keep-lane task then holds no distance to its own lane's
+        leader while the ego's centre is past the line, and can return right behind it).
     """
 
     lane_keep: LaneKeep = dataclasses.field(default_factory=LaneKeep)
@@ -89,10 +94,13 @@ class HighwayAssigner:
     perception_range: float = 60.0
     engage_at_safe_distance: bool = False
     predict_leader_braking: bool = False
+    task_lane_leader: bool = False
 
     def assign(self, task: Task, obs: Observation) -> Assignment:
         """Select and parameterise the primitives for ``task`` now."""
-        return Assignment(self.lateral(task, obs), self.longitudinal(obs), (self.safety(obs),))
+        return Assignment(
+            self.lateral(task, obs), self.longitudinal(obs, task), (self.safety(obs),)
+        )
 
     def lateral(self, task: Task, obs: Observation) -> Primitive:
         y_ref = float(obs.lane_centers[task.lane])
@@ -107,8 +115,23 @@ class HighwayAssigner:
             self.lane_change, y_ref=y_ref, gap_x=gap_x, gap_v=gap_v, gap_active=active
         )
 
-    def longitudinal(self, obs: Observation) -> Primitive:
-        leader = obs.leader(obs.ego_lane)
+    def leader_lane(self, obs: Observation, task: Task | None = None) -> int:
+        """The lane whose leader the ACC follows: the ego's nearest lane, or, with
+        :attr:`task_lane_leader` and a ``task`` keeping another lane, that lane when its
+        leader is strictly nearer (or the ego's lane has none)."""
+        lane = obs.ego_lane
+        if not self.task_lane_leader or task is None or task.is_lane_change or task.lane == lane:
+            return lane
+        own, kept = obs.leader(lane), obs.leader(task.lane)
+        if kept is not None and (own is None or kept[0] < own[0]):
+            return task.lane
+        return lane
+
+    def longitudinal(self, obs: Observation, task: Task | None = None) -> Primitive:
+        """The ACC behind the leader of :meth:`leader_lane` when it is within reach, else
+        constant speed (``task`` matters only with :attr:`task_lane_leader`)."""
+        lane = self.leader_lane(obs, task)
+        leader = obs.leader(lane)
         acc = self.adaptive_cruise
         d_ref = float(acc.d_acc) + float(acc.time_gap) * float(obs.ego[3])
         if leader is None:
@@ -121,7 +144,7 @@ class HighwayAssigner:
             return self.constant_speed
         acc = dataclasses.replace(acc, x_lead=float(leader[0]), v_lead=float(leader[2]))
         if self.predict_leader_braking:
-            acc = dataclasses.replace(acc, a_lead=min(0.0, obs.leader_acceleration(obs.ego_lane)))
+            acc = dataclasses.replace(acc, a_lead=min(0.0, obs.leader_acceleration(lane)))
         return acc
 
     def safety(self, obs: Observation) -> SurroundingVehicles:

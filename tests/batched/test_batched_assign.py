@@ -270,6 +270,25 @@ def stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
+def test_the_kept_lane_s_leader_is_the_host_s(cases):
+    """``task_lane_leader``: keeping a lane other than the ego's nearest (as on the way back
+    from an evasion), the ACC follows that lane's leader when nearer, in JAX as on the host;
+    the real scenes read with a keep task for every other lane too."""
+    assigner = highway_assigner(task_lane_leader=True)
+    scenes = {id(obs): (obs, scene, road) for obs, scene, road, _ in cases}
+    extra = [
+        (obs, scene, road, Task.keep(lane))
+        for obs, scene, road in scenes.values()
+        for lane in range(obs.n_lanes)
+        if lane != obs.ego_lane
+    ]
+    report = compare(cases + extra, assigner, "task lane leader", costs=(1,))
+    chosen = [assigner.leader_lane(obs, task) != obs.ego_lane for obs, _, _, task in extra]
+    # guards: the kept lane's leader was taken on some cases and not on others
+    assert 0 < sum(chosen) < len(chosen), (sum(chosen), len(chosen))
+    assert report["seen"]["acc"] > 0, report["seen"]
+
+
 def test_vmap_equals_one_by_one_and_compiles_once(cases):
     t = templates(highway_assigner(), Composer())
     picked = cases[1::2][:8] + cases[2::2][:8]

@@ -13,8 +13,9 @@ by the host assigner's rules, in JAX:
 
 * lateral: index 1 for a lane change; ``y_ref`` the task lane's centre; the lane
   change's gap slots hold the task lane's leader and follower (``x``, ``vx``, active);
-* longitudinal: index 1 (ACC behind the ego lane's leader, ``x_lead``, ``v_lead = vx``,
-  with ``predict_leader_braking`` ``a_lead = min(0, a)``)
+* longitudinal: index 1 (ACC behind the ego lane's leader, or with ``task_lane_leader``
+  the kept lane's when nearer, ``x_lead``, ``v_lead = vx``, with
+  ``predict_leader_braking`` ``a_lead = min(0, a)``)
   when that leader exists and ``x_lead - x_ego <= 2 (d_acc + time_gap * v_ego)`` (or the
   longer reach of ``engage_at_safe_distance``), else 0 (the constant-speed template as it
   is);
@@ -89,9 +90,16 @@ def lateral(p: Perceived, task: TaskArrays, t: Templates) -> OneOf:
     return OneOf((keep, change), index=index, name=LATERAL)
 
 
-def longitudinal(p: Perceived, t: Templates) -> OneOf:
-    """``OneOf((ConstantSpeed, AdaptiveCruise))``, as :meth:`HighwayAssigner.longitudinal`."""
-    i, found = leader_index(p, lane_of(p.ego[1], p.lane_centers))
+def longitudinal(p: Perceived, t: Templates, task: TaskArrays | None = None) -> OneOf:
+    """``OneOf((ConstantSpeed, AdaptiveCruise))``, as :meth:`HighwayAssigner.longitudinal`
+    (``task`` matters only with ``t.task_lane_leader``, as there)."""
+    lane = lane_of(p.ego[1], p.lane_centers)
+    i, found = leader_index(p, lane)
+    if t.task_lane_leader and task is not None:  # HighwayAssigner.leader_lane
+        j, found_kept = leader_index(p, task.lane)
+        nearer = ~found | (p.vehicles[j, 0] < p.vehicles[i, 0])
+        kept = ~task.is_lane_change & (task.lane != lane) & found_kept & nearer
+        i, found = jnp.where(kept, j, i), found | kept
     row = jnp.where(found, p.vehicles[i], 0.0)
     acc = t.adaptive_cruise
     dtype = p.ego.dtype  # the comparison in the scene's precision (the host's: float64)
@@ -153,7 +161,7 @@ def assign(p: Perceived, task: TaskArrays, t: Templates) -> OCP:
       >>> int(lat.index), int(lon.index), float(lon.options[1].x_lead)  # LK, ACC at 30 m
       (0, 1, 30.0)
     """
-    model = compose(t.ego, lateral(p, task, t), longitudinal(p, t), safety(p, t))
+    model = compose(t.ego, lateral(p, task, t), longitudinal(p, t, task), safety(p, t))
     return OCP(model, u_min=t.u_min, u_max=t.u_max, dt=t.dt, horizon=t.horizon)
 
 

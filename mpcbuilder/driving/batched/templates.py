@@ -48,6 +48,8 @@ class Templates:
         :class:`HighwayAssigner`).
       predict_leader_braking: the ACC's leader at its measured braking (static; see
         :class:`HighwayAssigner`).
+      task_lane_leader: the ACC's leader may be the kept lane's (static; see
+        :class:`HighwayAssigner`).
     """
 
     lane_keep: LaneKeep
@@ -63,6 +65,7 @@ class Templates:
     horizon: int = static(20)
     engage_at_safe_distance: bool = static(False)
     predict_leader_braking: bool = static(False)
+    task_lane_leader: bool = static(False)
 
 
 def templates(
@@ -104,4 +107,5 @@ def templates(
         horizon=box.horizon,
         engage_at_safe_distance=a.engage_at_safe_distance,
         predict_leader_braking=a.predict_leader_braking,
+        task_lane_leader=a.task_lane_leader,
     )

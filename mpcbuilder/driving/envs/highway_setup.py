@@ -101,6 +101,7 @@ def highway_assigner(
     engage_at_safe_distance: bool | None = None,
     predict_leader_braking: bool = False,
     turned_bodies: bool = False,
+    task_lane_leader: bool = False,
 ) -> HighwayAssigner:
     """The Section V-A assigner with the highway loop's primitive settings.
 
@@ -122,6 +123,8 @@ def highway_assigner(
       turned_bodies: the surrounding vehicles' keep-out region accounts for the bodies'
         headings (:class:`~mpcbuilder.primitives.SurroundingVehicles` with ``heading``;
         False: centre to centre, blind to heading).
+      task_lane_leader: a keep-lane task's ACC follows the kept lane's leader when it is
+        nearer than the ego lane's (:class:`~mpcbuilder.driving.HighwayAssigner`).
     """
     parts = literal_parts(literal)
     gap = "time_gap" in parts
@@ -143,6 +146,7 @@ def highway_assigner(
         ),
         engage_at_safe_distance=engage_at_safe_distance,
         predict_leader_braking=predict_leader_braking,
+        task_lane_leader=task_lane_leader,
     )
 
 
