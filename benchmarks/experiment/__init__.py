@@ -4,7 +4,8 @@ What runs:
 
 - :mod:`~benchmarks.experiment.seeds`: the 30 seeds, written down.
 - :mod:`~benchmarks.experiment.conditions`: methods, conditions, and the resolved
-  :class:`~benchmarks.experiment.conditions.EpisodeSpec` of each episode.
+  :class:`~benchmarks.experiment.conditions.EpisodeSpec` of each episode
+  (:mod:`~benchmarks.experiment.condition`: what a condition is).
 
 How it runs (:mod:`~benchmarks.experiment.runner` is the entry point):
 

@@ -36,6 +36,11 @@ import json
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from benchmarks.experiment.condition import (  # noqa: F401 (METHOD_NAMES: re-exported)
+    METHOD_NAMES,
+    METHODS,
+    Condition,
+)
 from benchmarks.experiment.identity import (
     builder_identity,
     local_settings,
@@ -48,15 +53,6 @@ from benchmarks.experiment.planner_choice import PlannerChoice
 #: rows stop matching (resume would otherwise mix them with new ones).
 PROTOCOL_VERSION = 1
 
-METHODS: tuple[str, ...] = ("mpcbuilder", "direct", "pid")
-
-#: The paper's names of the methods.
-METHOD_NAMES: dict[str, str] = {
-    "mpcbuilder": "LVLM-MPCBuilder",
-    "direct": "LVLM2MPC",
-    "pid": "LVLM2PID",
-}
-
 #: Control steps the MPC runs after the iOCP steps of one plan (paper Section V-B).
 CONTROL_STEPS_PER_PLAN = 30
 #: Planning period of LVLM2PID [s] (paper: 1 Hz).
@@ -65,76 +61,6 @@ PID_PLAN_PERIOD = 1.0
 #: 1 Hz planning steps and IDLE in between, so its trajectory has the same 20 Hz
 #: resolution as the MPC ones and the lane-change and gap metrics see the same samples.
 PID_RECORD_FREQUENCY = 20
-
-
-@dataclasses.dataclass(frozen=True)
-class Condition:
-    """One experimental condition (a column of the paper's tables, or an ablation).
-
-    Attributes:
-      name: identifier used on the command line, in the JSONL and in the report.
-      title: a one-line description for the report.
-      methods: the methods the condition is run for.
-      safety_instruction: the prompt contains the safety instruction (for an LVLM planner;
-        for the offline planner it selects the default recklessness).
-      recklessness: the offline planner's probability of ignoring a too-small gap; None
-        takes its default for ``safety_instruction``.
-      n_max: iOCP step limit of LVLM-MPCBuilder (0: reject infeasible switches at once).
-      literal: Table I's literal costs: True for all six forms, or a tuple of the parts
-        of :data:`~mpcbuilder.driving.envs.highway_setup.LITERAL_PARTS` to revert alone.
-      lesser_evil: LVLM-MPCBuilder takes an infeasible lane change when keeping the lane is
-        infeasible too and no less so, and aborts alike (beyond Algorithm 2; on by
-        default, off in the ``algorithm2`` condition).
-      ego_target_speed: the NPCs see the ego as a follower with this target speed
-        (:class:`~mpcbuilder.driving.envs.highway_config.HighwayConfig`); None: as
-        highway-env ships.
-      feasibility_menu: MPC Builder checks every command before each decision and the
-        planner sees the verdicts (beyond the paper; LVLM-MPCBuilder only).
-      leader_decel: the ACC's safety distance allows for the leader braking this hard
-        [m/s^2] (:class:`~mpcbuilder.primitives.AdaptiveCruise`; 0: a constant-speed
-        leader, as Table I has it). None: the builder's default for ``literal``
-        (:func:`~mpcbuilder.driving.envs.highway_setup.highway_assigner`: 4 m/s^2, 0 with
-        the ``braking_leader`` part literal).
-      engage_at_safe_distance: the ACC takes over once its safety distance reaches the
-        leader (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at ``2 d_ref``).
-        None: the builder's default for ``literal``, like ``leader_decel``.
-      predict_leader_braking: the ACC predicts its leader at the leader's measured braking
-        (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
-      min_ess: MPPI's effective-sample-size floor, a fraction of K (0: none).
-      abort_solves_keep: LVLM-MPCBuilder's abort test checks keeping the origin lane with
-        a plan of its own (:class:`~mpcbuilder.driving.MPCBuilder`; False: with the lane
-        change's inputs).
-      abort_only_for_target_lane: LVLM-MPCBuilder does not abort a lane change that fails
-        only on its longitudinal constraints (:class:`~mpcbuilder.driving.MPCBuilder`).
-      iocp_margin: LVLM-MPCBuilder's iOCP penalises ``max(0, g_B + margin)``: it aims this
-        far inside the target's feasible set [m] (:class:`~mpcbuilder.Switcher`; 0: the
-        paper's penalty on ``g_B``).
-      turned_bodies: both MPC methods' keep-out region around the surrounding vehicles
-        accounts for the bodies' headings (``SurroundingVehicles(heading="theta")``;
-        False: centre to centre, blind to heading).
-      task_lane_leader: both MPC methods' ACC follows a kept lane's leader when it is
-        nearer than the ego lane's (``HighwayAssigner.task_lane_leader``).
-    """
-
-    name: str
-    title: str
-    methods: tuple[str, ...] = METHODS
-    safety_instruction: bool = True
-    recklessness: float | None = None
-    n_max: int = 100  # highway_setup.HIGHWAY_N_MAX (the paper: 50); a test checks they agree
-    literal: bool | tuple[str, ...] = False
-    feasibility_menu: bool = False
-    lesser_evil: bool = True
-    ego_target_speed: float | None = None
-    leader_decel: float | None = None
-    engage_at_safe_distance: bool | None = None
-    predict_leader_braking: bool = False
-    min_ess: float = 0.0
-    abort_solves_keep: bool = False
-    abort_only_for_target_lane: bool = False
-    iocp_margin: float = 0.0
-    turned_bodies: bool = False
-    task_lane_leader: bool = False
 
 
 #: The paper's main setting (Table II).
@@ -265,9 +191,9 @@ TARGET_LANE_ABORT = Condition(
 )
 
 #: Beyond the paper: the iOCP aims 1 m inside the target's feasible set, against the
-#: rejections of gaps closing too slowly under the default ACC. Measured, not the default:
-#: with it a regression scene's evasion passes 0.14 m from a car in the next lane
-#: (docs/design/iocp.md).
+#: rejections of gaps closing too slowly under the default ACC. Measured, not the default
+#: (yet): on seeds 100-399 it adds no near misses between bodies (docs/at_scale.md); the
+#: default is to be chosen with turned_bodies on the experiment's seeds (docs/design/iocp.md).
 IOCP_MARGIN = Condition(
     "iocp_margin",
     "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set (beyond the paper)",

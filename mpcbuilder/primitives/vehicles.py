@@ -126,7 +126,7 @@ class SurroundingVehicles(Primitive):
 
     def _growth(self, theta: Array) -> tuple[Array, Array]:
         """How much a body's bounding box grows along x and y when turned by ``theta``
-        (never negative: turning a 5 m x 2 m body by more than 0.8 rad shortens its
+        (never negative: turning a 5 m x 2 m body by more than 0.76 rad shortens its
         x-extent, which is not counted)."""
         half_l, half_w = self.body[0] / 2, self.body[1] / 2
         c, s = jnp.abs(jnp.cos(theta)), jnp.abs(jnp.sin(theta))
