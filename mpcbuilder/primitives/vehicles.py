@@ -14,6 +14,21 @@ from mpcbuilder.primitive import Array, Primitive, Shape, Stage, State
 ELLIPSE_AXES = (8.0, 3.0)
 
 
+def turned_half_extents(cos_abs: Array, sin_abs: Array, length: Array, width: Array):
+    """Half-extents ``(along x, along y)`` of the axis-aligned box around a ``length x
+    width`` body turned to a heading with ``|cos| = cos_abs`` and ``|sin| = sin_abs``.
+
+    Plain arithmetic, so NumPy arrays give NumPy arrays (the host's near-miss metric)
+    and JAX arrays JAX arrays (this primitive, the in-graph metric).
+
+    Example:
+      >>> turned_half_extents(0.8, 0.6, 5.0, 2.0)  # 2.5 * 0.8 + 1 * 0.6, 2.5 * 0.6 + 1 * 0.8
+      (2.6, 2.3)
+    """
+    half_l, half_w = length / 2, width / 2
+    return half_l * cos_abs + half_w * sin_abs, half_l * sin_abs + half_w * cos_abs
+
+
 @pytree_dataclass
 class SurroundingVehicles(Primitive):
     """``n_slots`` parallel-vehicle safety primitives (Table I, PV) with an activity mask.
@@ -114,8 +129,16 @@ class SurroundingVehicles(Primitive):
         dx = s.x["x"] - s.x[kx]
         dy = s.x["y"] - s.x[ky]
         if self.heading is not None:
-            ego_x, ego_y = self._growth(s.x[self.heading])
-            car_x, car_y = self._growth(jnp.arctan2(s.x[kvy], s.x[kvx]))
+            theta = s.x[self.heading]
+            ego_x, ego_y = self._growth(jnp.abs(jnp.cos(theta)), jnp.abs(jnp.sin(theta)))
+            # a car's heading is its velocity's: |cos| = |vx| / |v|, no trig per slot
+            vx, vy = s.x[kvx], s.x[kvy]
+            speed = jnp.hypot(vx, vy)
+            moving = speed > 0.0
+            per = 1.0 / jnp.where(moving, speed, 1.0)
+            car_x, car_y = self._growth(
+                jnp.where(moving, jnp.abs(vx) * per, 1.0), jnp.abs(vy) * per
+            )
             dx = jnp.maximum(jnp.abs(dx) - (ego_x + car_x), 0.0)
             dy = jnp.maximum(jnp.abs(dy) - (ego_y + car_y), 0.0)
         if self.shape == "euclidean":
@@ -124,16 +147,13 @@ class SurroundingVehicles(Primitive):
         r = jnp.sqrt((dx / a) ** 2 + (dy / b) ** 2 + 1e-12)
         return a * (1.0 - r)
 
-    def _growth(self, theta: Array) -> tuple[Array, Array]:
-        """How much a body's bounding box grows along x and y when turned by ``theta``
-        (never negative: turning a 5 m x 2 m body by more than 0.76 rad shortens its
-        x-extent, which is not counted)."""
-        half_l, half_w = self.body[0] / 2, self.body[1] / 2
-        c, s = jnp.abs(jnp.cos(theta)), jnp.abs(jnp.sin(theta))
-        return (
-            jnp.maximum(half_l * c + half_w * s - half_l, 0.0),
-            jnp.maximum(half_l * s + half_w * c - half_w, 0.0),
-        )
+    def _growth(self, cos_abs: Array, sin_abs: Array) -> tuple[Array, Array]:
+        """How much a body's bounding box grows along x and y when turned (never
+        negative: turning a 5 m x 2 m body by more than 0.76 rad shortens its x-extent,
+        which is not counted)."""
+        length, width = self.body[0], self.body[1]
+        hx, hy = turned_half_extents(cos_abs, sin_abs, length, width)
+        return jnp.maximum(hx - length / 2, 0.0), jnp.maximum(hy - width / 2, 0.0)
 
     def inequality(self, s: Stage) -> Array:
         return jnp.where(self.active, self.distance_margin(s), -1.0)

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from mpcbuilder.driving.batched.observe import Perceived
 from mpcbuilder.driving.scene import VEHICLE_LENGTH, VEHICLE_WIDTH
+from mpcbuilder.primitives.vehicles import turned_half_extents
 
 __all__ = ["body_clearance"]
 
@@ -24,8 +25,7 @@ Array = Any
 
 def _half_extents(heading: Array) -> tuple[Array, Array]:
     c, s = jnp.abs(jnp.cos(heading)), jnp.abs(jnp.sin(heading))
-    half_l, half_w = VEHICLE_LENGTH / 2, VEHICLE_WIDTH / 2
-    return half_l * c + half_w * s, half_l * s + half_w * c
+    return turned_half_extents(c, s, VEHICLE_LENGTH, VEHICLE_WIDTH)
 
 
 def body_clearance(p: Perceived) -> Array:

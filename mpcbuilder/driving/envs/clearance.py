@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mpcbuilder.driving.scene import VEHICLE_LENGTH, VEHICLE_WIDTH, Observation
+from mpcbuilder.primitives.vehicles import turned_half_extents
 
 __all__ = ["Clearance", "body_clearance", "half_extents"]
 
@@ -52,8 +53,7 @@ class Clearance(NamedTuple):
 def half_extents(heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Half-extents ``(along x, along y)`` of the axis-aligned box around a car's body."""
     c, s = np.abs(np.cos(heading)), np.abs(np.sin(heading))
-    half_l, half_w = VEHICLE_LENGTH / 2, VEHICLE_WIDTH / 2
-    return half_l * c + half_w * s, half_l * s + half_w * c
+    return turned_half_extents(c, s, VEHICLE_LENGTH, VEHICLE_WIDTH)
 
 
 def body_clearance(observation: Observation) -> Clearance:
