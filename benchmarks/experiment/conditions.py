@@ -212,6 +212,8 @@ TURNED_BODIES = Condition(
 
 #: Beyond the paper: a keep-lane task's ACC follows its own lane's leader while the ego is
 #: across the line (back from an evasion), not only the leader of the lane nearest the ego.
+#: Measured worse on seeds 100-399 (a new collision, twice the unsafe lane changes:
+#: docs/at_scale.md); kept as the measured alternative.
 TASK_LANE_LEADER = Condition(
     "task_lane_leader",
     "both MPC methods' ACC follows the kept lane's leader when nearer (beyond the paper)",

@@ -84,6 +84,7 @@ class HighwayAssigner:
         of the two lanes' leaders is nearer (:meth:`leader_lane`). Default False (the
         ego's lane only: a keep-lane task then holds no distance to its own lane's
         leader while the ego's centre is past the line, and can return right behind it).
+        On the highway at scale it did worse than the default (``docs/at_scale.md``).
     """
 
     lane_keep: LaneKeep = dataclasses.field(default_factory=LaneKeep)
