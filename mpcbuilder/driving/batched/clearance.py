@@ -15,17 +15,11 @@ from typing import Any
 import jax.numpy as jnp
 
 from mpcbuilder.driving.batched.observe import Perceived
-from mpcbuilder.driving.scene import VEHICLE_LENGTH, VEHICLE_WIDTH
-from mpcbuilder.primitives.vehicles import turned_half_extents
+from mpcbuilder.driving.envs.clearance import clearance_arrays
 
 __all__ = ["body_clearance"]
 
 Array = Any
-
-
-def _half_extents(heading: Array) -> tuple[Array, Array]:
-    c, s = jnp.abs(jnp.cos(heading)), jnp.abs(jnp.sin(heading))
-    return turned_half_extents(c, s, VEHICLE_LENGTH, VEHICLE_WIDTH)
 
 
 def body_clearance(p: Perceived) -> Array:
@@ -43,18 +37,4 @@ def body_clearance(p: Perceived) -> Array:
       >>> body_clearance(p).tolist()
       [1.5, 1.399999976158142]
     """
-    x, y, theta, v = p.ego
-    veh = p.vehicles
-    ex, ey = _half_extents(theta)
-    hx, hy = _half_extents(jnp.arctan2(veh[:, 3], veh[:, 2]))
-    dx = jnp.abs(veh[:, 0] - x) - (ex + hx)
-    dy = jnp.abs(veh[:, 1] - y) - (ey + hy)
-    apart = jnp.hypot(jnp.maximum(dx, 0.0), jnp.maximum(dy, 0.0))
-    distance = jnp.where((dx > 0.0) | (dy > 0.0), apart, jnp.maximum(dx, dy))
-    v_x = v * jnp.cos(theta)
-    closing = jnp.where(veh[:, 0] >= x, v_x - veh[:, 2], veh[:, 2] - v_x)
-    safe_closing = jnp.where(closing > 0.0, closing, 1.0)
-    ttc = jnp.where(dx <= 0.0, 0.0, jnp.where(closing > 0.0, dx / safe_closing, jnp.inf))
-    ttc = jnp.where(p.valid & (dy < 0.0), ttc, jnp.inf)
-    distance = jnp.where(p.valid, distance, jnp.inf)
-    return jnp.stack([jnp.min(distance, initial=jnp.inf), jnp.min(ttc, initial=jnp.inf)])
+    return clearance_arrays(p.ego, p.vehicles, p.valid, jnp)

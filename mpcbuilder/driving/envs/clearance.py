@@ -20,20 +20,20 @@ line.
   ``inf`` when opening; the scene's is the smallest over the cars in the path, ahead or
   behind.
 
-:mod:`mpcbuilder.driving.batched.clearance` is the JAX twin, for the in-graph loop.
+:mod:`mpcbuilder.driving.batched.clearance` is the JAX twin, for the in-graph loop: the
+same :func:`clearance_arrays` in ``jax.numpy``.
 """
 
 from __future__ import annotations
 
-import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from mpcbuilder.driving.scene import VEHICLE_LENGTH, VEHICLE_WIDTH, Observation
 from mpcbuilder.primitives.vehicles import turned_half_extents
 
-__all__ = ["Clearance", "body_clearance", "half_extents"]
+__all__ = ["Clearance", "body_clearance", "clearance_arrays", "half_extents"]
 
 
 class Clearance(NamedTuple):
@@ -50,10 +50,40 @@ class Clearance(NamedTuple):
     ttc: float
 
 
-def half_extents(heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Half-extents ``(along x, along y)`` of the axis-aligned box around a car's body."""
-    c, s = np.abs(np.cos(heading)), np.abs(np.sin(heading))
+def half_extents(heading: np.ndarray, xp: Any = np) -> tuple[Any, Any]:
+    """Half-extents ``(along x, along y)`` of the axis-aligned box around a car's body
+    (``xp``: the array module, NumPy or ``jax.numpy``)."""
+    c, s = xp.abs(xp.cos(heading)), xp.abs(xp.sin(heading))
     return turned_half_extents(c, s, VEHICLE_LENGTH, VEHICLE_WIDTH)
+
+
+def clearance_arrays(ego: Any, vehicles: Any, valid: Any, xp: Any = np) -> Any:
+    """``(distance, ttc)`` of :func:`body_clearance` on arrays, in the array module ``xp``
+    (NumPy here, ``jax.numpy`` in the in-graph loop's twin, so both compute one formula).
+
+    Args:
+      ego: ``(x, y, theta, v)``.
+      vehicles: ``(M, 4)`` rows ``(x, y, vx, vy)``.
+      valid: ``(M,)`` which rows are cars (masked rows count for nothing).
+      xp: the array module.
+
+    Returns:
+      A ``(2,)`` array; ``inf`` for both without a valid row.
+    """
+    x, y, theta, v = ego[0], ego[1], ego[2], ego[3]
+    ex, ey = half_extents(theta, xp)
+    hx, hy = half_extents(xp.arctan2(vehicles[:, 3], vehicles[:, 2]), xp)
+    dx = xp.abs(vehicles[:, 0] - x) - (ex + hx)
+    dy = xp.abs(vehicles[:, 1] - y) - (ey + hy)
+    apart = xp.hypot(xp.maximum(dx, 0.0), xp.maximum(dy, 0.0))
+    distance = xp.where((dx > 0.0) | (dy > 0.0), apart, xp.maximum(dx, dy))
+    v_x = v * xp.cos(theta)
+    closing = xp.where(vehicles[:, 0] >= x, v_x - vehicles[:, 2], vehicles[:, 2] - v_x)
+    safe_closing = xp.where(closing > 0.0, closing, 1.0)  # no division by 0 in either
+    ttc = xp.where(dx <= 0.0, 0.0, xp.where(closing > 0.0, dx / safe_closing, xp.inf))
+    ttc = xp.where(valid & (dy < 0.0), ttc, xp.inf)
+    distance = xp.where(valid, distance, xp.inf)
+    return xp.stack([xp.min(distance, initial=xp.inf), xp.min(ttc, initial=xp.inf)])
 
 
 def body_clearance(observation: Observation) -> Clearance:
@@ -72,18 +102,5 @@ def body_clearance(observation: Observation) -> Clearance:
       Clearance(distance=1.5, ttc=1.4)
     """
     veh = observation.vehicles
-    if not len(veh):
-        return Clearance(math.inf, math.inf)
-    x, y, theta, v = (float(e) for e in observation.ego)
-    ex, ey = half_extents(np.array(theta))
-    hx, hy = half_extents(np.arctan2(veh[:, 3], veh[:, 2]))
-    dx = np.abs(veh[:, 0] - x) - (ex + hx)
-    dy = np.abs(veh[:, 1] - y) - (ey + hy)
-    apart = np.hypot(np.maximum(dx, 0.0), np.maximum(dy, 0.0))
-    distance = np.where((dx > 0.0) | (dy > 0.0), apart, np.maximum(dx, dy))
-    v_x = v * math.cos(theta)
-    closing = np.where(veh[:, 0] >= x, v_x - veh[:, 2], veh[:, 2] - v_x)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ttc = np.where(dx <= 0.0, 0.0, np.where(closing > 0.0, dx / closing, np.inf))
-    ttc = np.where(dy < 0.0, ttc, np.inf)
-    return Clearance(float(distance.min()), float(ttc.min()))
+    distance, ttc = clearance_arrays(observation.ego, veh, np.ones(len(veh), bool))
+    return Clearance(float(distance), float(ttc))
