@@ -7,6 +7,7 @@ import pytest
 jax = pytest.importorskip("jax")
 
 from mpcbuilder.driving.batched import observe  # noqa: E402
+from tests.batched.drives import snapshots  # noqa: E402
 
 # (config, seeds, snapshot steps, the ego's constant action) of the drives sampled
 DRIVES = (({}, (0, 1), (0, 10, 20), (1.5, 0.0)), ({"density": 1.0}, (3,), (5, 15), (0.0, 0.02)))
@@ -17,25 +18,15 @@ SLOTS = 48  # one shape for every scene (the congested scenario has 41 vehicles)
 def scenes():
     """``(obs, perceived)`` pairs: the host's observation and the float64 JAX one."""
     pytest.importorskip("highway_env")
-    from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs.highway import HighwayConfig
     from mpcbuilder.driving.traffic import scene_from_env
 
     out = []
-    for kwargs, seeds, snapshots, action in DRIVES:
+    for kwargs, seeds, steps, action in DRIVES:
         config = HighwayConfig(**kwargs)
-        adapter = HighwayAdapter(config)
-        try:
-            for seed in seeds:
-                obs = adapter.reset(seed=seed)
-                for k in range(max(snapshots) + 1):
-                    if k in snapshots:
-                        with jax.enable_x64(True):
-                            scene, road = scene_from_env(adapter.unwrapped, slots=SLOTS)
-                            p = observe(scene, road, config.perception_range)
-                        out.append((obs, p))
-                    if adapter.done:
-                        break
-                    obs, _ = adapter.step(*action)
-        finally:
-            adapter.close()
+        for adapter, obs in snapshots(config, seeds, steps, action):
+            with jax.enable_x64(True):
+                scene, road = scene_from_env(adapter.unwrapped, slots=SLOTS)
+                p = observe(scene, road, config.perception_range)
+            out.append((obs, p))
     return out

@@ -34,11 +34,12 @@ from mpcbuilder.driving.batched import (  # noqa: E402
     templates,
 )
 from mpcbuilder.driving.commands import Command  # noqa: E402
-from mpcbuilder.driving.envs.highway import HighwayAdapter, HighwayConfig  # noqa: E402
+from mpcbuilder.driving.envs.highway import HighwayConfig  # noqa: E402
 from mpcbuilder.driving.envs.highway_setup import highway_assigner  # noqa: E402
 from mpcbuilder.driving.tasks import Task  # noqa: E402
 from mpcbuilder.driving.traffic import scene_from_env  # noqa: E402
 from mpcbuilder.primitives import AdaptiveCruise, LaneChange  # noqa: E402
+from tests.batched.drives import snapshots  # noqa: E402
 
 #: ``(scenario, seeds, steps at which the scene is read, the ego's fixed (a, delta))``. The
 #: paper's congested scenario always has a leader within ACC's reach; the lighter one
@@ -66,21 +67,11 @@ def tasks_of(obs) -> list[Task]:
 def cases():
     """``(obs, scene, road, task)`` for every snapshot and task."""
     out = []
-    for config, seeds, snapshots, action in DRIVES:
+    for config, seeds, steps, action in DRIVES:
         assert config.perception_range == CONFIG.perception_range
-        adapter = HighwayAdapter(config)
-        try:
-            for seed in seeds:
-                obs = adapter.reset(seed=seed)
-                for k in range(max(snapshots) + 1):
-                    if k in snapshots:
-                        scene, road = scene_from_env(adapter.unwrapped)
-                        out += [(obs, scene, road, task) for task in tasks_of(obs)]
-                    if adapter.done:
-                        break
-                    obs, _ = adapter.step(*action)
-        finally:
-            adapter.close()
+        for adapter, obs in snapshots(config, seeds, steps, action):
+            scene, road = scene_from_env(adapter.unwrapped)
+            out += [(obs, scene, road, task) for task in tasks_of(obs)]
     return out
 
 
