@@ -518,6 +518,20 @@ def test_the_iocp_margin_reaches_lvlm_mpcbuilder_only():
     assert [c.name for c in option_conditions(conditions)] == ["iocp_margin"]
 
 
+def test_turned_margin_is_both_options_on_lvlm_mpcbuilder():
+    from benchmarks.experiment.factories import make_builder
+
+    (spec,) = episode_specs([CONDITIONS["turned_margin"]], [100])  # no direct method
+    assert spec.builder["iocp_margin"] == 1.0 and spec.builder["turned_bodies"] is True
+    b = make_builder(spec)
+    assert float(b.switcher.weights["margin"]) == 1.0
+    assert b.assigner.vehicles.heading == "theta"
+    alone = [episode_specs([CONDITIONS[c]], [100])[0].key for c in ("iocp_margin", "turned_bodies")]
+    assert spec.key not in alone
+    args = paper_table.parse_args(["--turned-margin"])
+    assert [c.name for c in paper_table.conditions_for(args)] == ["main", "turned_margin"]
+
+
 def test_the_abort_option_reaches_lvlm_mpcbuilder_only():
     from benchmarks.experiment.factories import make_builder
     from benchmarks.experiment.options_report import option_conditions

@@ -159,6 +159,11 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "headings (beyond the paper)",
     )
     what.add_argument(
+        "--turned-margin",
+        action="store_true",
+        help="add LVLM-MPCBuilder with --turned-bodies and --iocp-margin together",
+    )
+    what.add_argument(
         "--task-lane-leader",
         action="store_true",
         help="add both MPC methods with an ACC that follows the kept lane's leader when it "
@@ -381,6 +386,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["iocp_margin"])
     if args.turned_bodies:
         out.append(CONDITIONS["turned_bodies"])
+    if args.turned_margin:
+        out.append(CONDITIONS["turned_margin"])
     if args.task_lane_leader:
         out.append(CONDITIONS["task_lane_leader"])
     for r in sorted(set(args.recklessness_sweep or ())):

@@ -210,6 +210,17 @@ TURNED_BODIES = Condition(
     turned_bodies=True,
 )
 
+#: Both: the margin's assists, whose one near miss (the seed-3 evasion of
+#: test_highway_loop) came from the keep-out ellipse blind to heading that turned_bodies
+#: mends. The candidate default of docs/design/iocp.md.
+TURNED_MARGIN = Condition(
+    "turned_margin",
+    "turned_bodies and iocp_margin together (beyond the paper)",
+    methods=("mpcbuilder",),
+    iocp_margin=1.0,
+    turned_bodies=True,
+)
+
 #: Beyond the paper: a keep-lane task's ACC follows its own lane's leader while the ego is
 #: across the line (back from an evasion), not only the leader of the lane nearest the ego.
 #: Measured worse on seeds 100-399 (a new collision, twice the unsafe lane changes:
@@ -240,6 +251,7 @@ CONDITIONS: dict[str, Condition] = {
         TARGET_LANE_ABORT,
         IOCP_MARGIN,
         TURNED_BODIES,
+        TURNED_MARGIN,
         TASK_LANE_LEADER,
     )
 }
