@@ -126,9 +126,15 @@ def ego_x0() -> dict:
     return {k: np.float32(v) for k, v in zip(("x", "y", "theta", "v"), EGO_X0, strict=True)}
 
 
-def _vehicles(scene: Scene) -> SurroundingVehicles:
+def _vehicles(scene: Scene, heading: str | None = None) -> SurroundingVehicles:
     return SurroundingVehicles(
-        x=scene.x, y=scene.y, vx=scene.vx, vy=scene.vy, active=scene.active(), n_slots=scene.n
+        x=scene.x,
+        y=scene.y,
+        vx=scene.vx,
+        vy=scene.vy,
+        active=scene.active(),
+        n_slots=scene.n,
+        heading=heading,
     )
 
 
@@ -138,14 +144,19 @@ def _gap() -> tuple[np.ndarray, np.ndarray]:
 
 
 def paper_problem(
-    horizon: int = HORIZON, n_slots: int = 6, scene: Scene | None = None, trig: str = "xla"
+    horizon: int = HORIZON,
+    n_slots: int = 6,
+    scene: Scene | None = None,
+    trig: str = "xla",
+    heading: str | None = None,
 ) -> Problem:
     """KBM ⊕ LaneChange ⊕ ConstantSpeed ⊕ SurroundingVehicles(n_slots), all defaults.
 
     ``n_slots = 0`` leaves the SurroundingVehicles primitive out (a zero-slot group has
     nothing to compute), which is what a user with no traffic would compose. ``scene``
     replaces :func:`make_scene`'s cars (its size then sets the slot count). ``trig`` is
-    the KinematicBicycle's (``"polynomial"`` is the opt-in fast sin/cos).
+    the KinematicBicycle's (``"polynomial"`` is the opt-in fast sin/cos); ``heading`` the
+    SurroundingVehicles' (``"theta"``: the keep-out region of turned bodies).
     """
     scene = make_scene(n_slots) if scene is None else scene
     n_slots = scene.n
@@ -155,7 +166,7 @@ def paper_problem(
     )
     parts = [KinematicBicycle(trig=trig), lane_change, ConstantSpeed(v_ref=V_REF)]
     if n_slots > 0:
-        parts.append(_vehicles(scene))
+        parts.append(_vehicles(scene, heading))
     ocp = OCP(parts, u_min=U_MIN, u_max=U_MAX, dt=DT, horizon=horizon)
     return Problem(ocp, ego_x0(), scene, gap_x, gap_v, horizon, DT)
 

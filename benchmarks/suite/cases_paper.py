@@ -12,7 +12,7 @@ from benchmarks.suite.harness import (
     memo_key,
 )
 from benchmarks.suite.settings import LIBRARY, PEERS
-from benchmarks.suite.timing import time_calls
+from benchmarks.suite.timing import time_calls, time_interleaved
 
 
 def case_paper(ctx: Context) -> None:
@@ -43,6 +43,33 @@ def case_lean(ctx: Context) -> None:
         fused = ctx.rows[-1]
         if fused["impl"] == "jax_fused":
             fused.update(trace_lower_s=None, trace_s=None, lower_s=None, compile_s=None)
+
+
+def case_turned(ctx: Context) -> None:
+    """The paper's OCP with ``SurroundingVehicles(heading="theta")`` against the default.
+
+    The keep-out region of turned bodies (the ``turned_bodies`` option of the experiment)
+    adds per slot and stage the bounding box of both bodies turned by their headings. The
+    two steps are timed in alternation at each K, so ``over_plain_ocp`` (turned ÷ default
+    median) is taken from the same seconds.
+    """
+    x0 = paper_problem().x0
+    for k in ctx.s.iocp_ks:
+        point = {"K": k, "N": HORIZON, "slots": 6}
+        ctx.progress(f"{LIBRARY} turned bodies {fmt_point(point)}")
+        runners = {
+            name: LibraryRunner(paper_problem(heading=heading).ocp, x0, k)
+            for name, heading in (("default", None), ("turned", "theta"))
+        }
+        lat = time_interleaved({n: r.step for n, r in runners.items()}, ctx.s)
+        ratio = lat["turned"]["median_ms"] / lat["default"]["median_ms"]
+        for name, runner in runners.items():
+            extra = {"over_plain_ocp": ratio} if name == "turned" else {}
+            impl = f"{LIBRARY} {name}"
+            ctx.rows.append(
+                make_row(ctx.case, point, impl, runner.compile_info, lat[name], **extra)
+            )
+        ctx.notes.append(f"turned K={k}: {ratio:.2f}x the default keep-out region's step")
 
 
 def case_iocp(ctx: Context) -> None:

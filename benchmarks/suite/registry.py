@@ -12,7 +12,7 @@ from benchmarks.suite.cases_api import case_builder, case_feasibility, case_iter
 from benchmarks.suite.cases_batch import case_batch
 from benchmarks.suite.cases_breakdown import case_breakdown
 from benchmarks.suite.cases_compile import case_pcache, case_recompile
-from benchmarks.suite.cases_paper import case_iocp, case_lean, case_paper, case_trig
+from benchmarks.suite.cases_paper import case_iocp, case_lean, case_paper, case_trig, case_turned
 from benchmarks.suite.cases_scaling import case_scaling_n, case_scaling_slots
 from benchmarks.suite.cases_shooting import case_shooting
 from benchmarks.suite.harness import Context
@@ -22,6 +22,7 @@ CASES = (
     "trig",
     "lean",
     "iocp",
+    "turned",
     "scaling_n",
     "scaling_slots",
     "feasibility",
@@ -41,6 +42,7 @@ CASE_FUNCS: dict[str, Callable[[Context], None]] = {
     "trig": case_trig,
     "lean": case_lean,
     "iocp": case_iocp,
+    "turned": case_turned,
     "scaling_n": case_scaling_n,
     "scaling_slots": case_scaling_slots,
     "feasibility": case_feasibility,
