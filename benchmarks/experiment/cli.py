@@ -164,6 +164,16 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         help="add LVLM-MPCBuilder with --turned-bodies and --iocp-margin together",
     )
     what.add_argument(
+        "--idle-continues",
+        action="store_true",
+        help="add LVLM-MPCBuilder continuing a lane change in progress on IDLE",
+    )
+    what.add_argument(
+        "--turned-margin-idle",
+        action="store_true",
+        help="add LVLM-MPCBuilder with --turned-margin and --idle-continues together",
+    )
+    what.add_argument(
         "--task-lane-leader",
         action="store_true",
         help="add both MPC methods with an ACC that follows the kept lane's leader when it "
@@ -388,6 +398,10 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["turned_bodies"])
     if args.turned_margin:
         out.append(CONDITIONS["turned_margin"])
+    if args.idle_continues:
+        out.append(CONDITIONS["idle_continues"])
+    if args.turned_margin_idle:
+        out.append(CONDITIONS["turned_margin_idle"])
     if args.task_lane_leader:
         out.append(CONDITIONS["task_lane_leader"])
     for r in sorted(set(args.recklessness_sweep or ())):

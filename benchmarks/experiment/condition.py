@@ -64,6 +64,9 @@ class Condition:
       turned_bodies: both MPC methods' keep-out region around the surrounding vehicles
         accounts for the bodies' headings (``SurroundingVehicles(heading="theta")``;
         False: centre to centre, blind to heading).
+      idle_continues: LVLM-MPCBuilder continues a lane change in progress when the planner
+        says IDLE, with its gap constraints and abort test (:class:`~mpcbuilder.driving.
+        MPCBuilder`; False: IDLE becomes "keep the target lane").
       task_lane_leader: both MPC methods' ACC follows a kept lane's leader when it is
         nearer than the ego lane's (``HighwayAssigner.task_lane_leader``).
     """
@@ -87,3 +90,4 @@ class Condition:
     iocp_margin: float = 0.0
     turned_bodies: bool = False
     task_lane_leader: bool = False
+    idle_continues: bool = False

@@ -221,6 +221,25 @@ TURNED_MARGIN = Condition(
     turned_bodies=True,
 )
 
+#: Beyond the paper: IDLE while a lane change is in progress continues it (its gap
+#: constraints and abort test stay) instead of becoming "keep the target lane", which drops
+#: them: behind the unsafe lane changes after IDLE mid-manoeuvre (seed 282 of 100-399; seed
+#: 111 of the 30 under turned_margin). Alone, and with turned_margin (docs/design/iocp.md).
+IDLE_CONTINUES = Condition(
+    "idle_continues",
+    "LVLM-MPCBuilder continues a lane change in progress on IDLE (beyond the paper)",
+    methods=("mpcbuilder",),
+    idle_continues=True,
+)
+TURNED_MARGIN_IDLE = Condition(
+    "turned_margin_idle",
+    "turned_margin and idle_continues together (beyond the paper)",
+    methods=("mpcbuilder",),
+    iocp_margin=1.0,
+    turned_bodies=True,
+    idle_continues=True,
+)
+
 #: Beyond the paper: a keep-lane task's ACC follows its own lane's leader while the ego is
 #: across the line (back from an evasion), not only the leader of the lane nearest the ego.
 #: Measured worse on seeds 100-399 (a new collision, twice the unsafe lane changes:
@@ -252,6 +271,8 @@ CONDITIONS: dict[str, Condition] = {
         IOCP_MARGIN,
         TURNED_BODIES,
         TURNED_MARGIN,
+        IDLE_CONTINUES,
+        TURNED_MARGIN_IDLE,
         TASK_LANE_LEADER,
     )
 }

@@ -67,6 +67,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         abort_solves_keep=b.get("abort_solves_keep", False),
         abort_only_for_target_lane=b.get("abort_only_for_target_lane", False),
         iocp_margin=b.get("iocp_margin"),  # absent: the paper's penalty on g_B
+        idle_continues=b.get("idle_continues", False),
         trig=b.get("trig", "xla"),
     )
 

@@ -106,6 +106,8 @@ def builder_identity(
             out["abort_only_for_target_lane"] = True
         if condition.iocp_margin:
             out["iocp_margin"] = float(condition.iocp_margin)
+        if condition.idle_continues:
+            out["idle_continues"] = True
     # Only when set: the keys of the rows run before these options stay as they were (an
     # absent leader_decel is the paper's constant-speed leader).
     leader_decel, engage = resolve_acc(condition)

@@ -32,6 +32,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         "iocp_margin",
         "turned_bodies",
         "task_lane_leader",
+        "idle_continues",
     )
     return [
         c

@@ -77,6 +77,10 @@ class MPCBuilder:
         check only on what keeping the origin lane shares (a leader braking ahead, which
         leaving the lane escapes) is not aborted (:class:`~.abort_test.AbortTest`).
         Default False.
+      idle_continues: IDLE while a lane change is in progress continues it, as repeating
+        its command does: its gap constraints and its abort test stay until the ego
+        reaches the target lane. False (the default): IDLE becomes "keep the target lane",
+        which drops them for the rest of the manoeuvre.
       use_switcher: False solves the commanded OCP directly, with no check and no iOCP
         (the LVLM2MPC baseline).
       cache_size: compiled structures kept (for a shared cache: set by its first user).
@@ -104,6 +108,7 @@ class MPCBuilder:
         lesser_evil: bool = False,
         abort_solves_keep: bool = False,
         abort_only_for_target_lane: bool = False,
+        idle_continues: bool = False,
     ):
         for name, on in (
             ("abort_solves_keep", abort_solves_keep),
@@ -116,6 +121,7 @@ class MPCBuilder:
                 )
         self.abort_solves_keep = bool(abort_solves_keep)
         self.abort_only_for_target_lane = bool(abort_only_for_target_lane)
+        self.idle_continues = bool(idle_continues)
         self.solver = solver if solver is not None else MPPI()
         if getattr(getattr(self.solver, "params", None), "predict", True) is False:
             raise ValueError(
@@ -248,7 +254,7 @@ class MPCBuilder:
         entries: list[MenuEntry | None] = []
         checked: list[tuple[int, Task]] = []
         for i, command in enumerate(commands):
-            if command.is_lane_change and self.continues(command, obs):
+            if self.continues(command, obs):
                 entries.append(MenuEntry(command, Verdict.CONTINUES))
                 continue
             try:
@@ -277,21 +283,25 @@ class MPCBuilder:
         return current.is_lane_change and not self._reached(current, obs)
 
     def continues(self, command: Command, obs: Observation) -> bool:
-        """Whether ``command`` repeats the lane change in progress: :meth:`request` then
-        continues it ("keep changing lanes") instead of starting one more lane change."""
-        return command is self.task.command and self.lane_change_in_progress(obs)
+        """Whether ``command`` continues the lane change in progress: it repeats it (not
+        one more lane change: "keep changing lanes"), or it is IDLE with
+        ``idle_continues``."""
+        repeat = command is self.task.command
+        idle = self.idle_continues and command is Command.IDLE
+        return (repeat or idle) and self.lane_change_in_progress(obs)
 
     def request(self, command: Command, obs: Observation) -> None:
         """A new command from the planner (resolved against the committed lane)."""
         self._require_reset()
         current = self._task
+        if command is Command.IDLE and self.lane_change_in_progress(obs):
+            # continued with idle_continues, else it becomes "keep the target lane" below
+            self.stats.idle_in_lane_change += 1
         if self.continues(command, obs):
             self._last_command = command
             self._retarget(current)  # "keep changing lanes": continue, not one more lane
             return
         self._last_command = command
-        if command is Command.IDLE and self.lane_change_in_progress(obs):
-            self.stats.idle_in_lane_change += 1  # becomes "keep the target lane" below
         try:
             task = resolve(command, current.lane, obs.n_lanes)
         except TaskRefused as err:

@@ -35,9 +35,9 @@ from planner.hurried import HurriedDriverPlanner  # noqa: E402
 CODE = {c: i for i, c in enumerate(codes.COMMANDS)}
 STATUS = {s: i for i, s in enumerate(codes.STATUSES)}
 
-_request = jax.jit(request)
+_request = jax.jit(request, static_argnames=("idle_continues",))
 _advance = jax.jit(advance, static_argnames=("use_switcher", "lesser_evil"))
-_continues = jax.jit(continues)
+_continues = jax.jit(continues, static_argnames=("idle_continues",))
 
 
 def _task(t: Task) -> tuple[int, int, int]:
@@ -61,13 +61,22 @@ def _compare(jt, builder, where: str) -> None:
     assert np.asarray(jt.stats).tolist() == list(dataclasses.astuple(builder.stats)), where
 
 
-def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = True) -> dict:
+def _shadow(
+    seed: int,
+    recklessness: float,
+    steps: int,
+    use_switcher: bool = True,
+    idle_continues: bool = False,
+) -> dict:
     """Run the host loop's cadence for ``steps`` steps, shadowed by the JAX rules."""
     adapter = HighwayAdapter(HighwayConfig())
     # Table I's ACC (a constant-speed leader): the seeds below were chosen with it to reach
     # every rule in few steps, and the rules under test do not read the ACC.
     builder = highway_builder(
-        num_samples=256, use_switcher=use_switcher, literal=("braking_leader",)
+        num_samples=256,
+        use_switcher=use_switcher,
+        literal=("braking_leader",),
+        idle_continues=idle_continues,
     )
     planner = HurriedDriverPlanner(recklessness=recklessness)
     obs = adapter.reset(seed)
@@ -84,16 +93,19 @@ def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = Tru
     builder.switcher.step = spy
     centres = jnp.asarray(obs.lane_centers, jnp.float32)
     jt = initial_tasks(jnp.int32(obs.ego_lane))
-    since, modes = None, set()
+    since, modes, continued_idle = None, set(), [0]
     for k in range(steps):
         y = jnp.float32(obs.ego[1])
         if since is None or since >= 30:
             fb = builder.feedback() if use_switcher else None
             command = planner.plan(obs, fb).command
             code = jnp.int32(CODE[command])
-            assert bool(_continues(jt, code, y, centres)) == builder.continues(command, obs)
+            going_on = builder.continues(command, obs)
+            assert bool(_continues(jt, code, y, centres, idle_continues)) == going_on
+            idle_mid = command.name == "IDLE" and builder.lane_change_in_progress(obs)
+            continued_idle[0] += idle_mid and going_on
             builder.request(command, obs)
-            jt = _request(jt, code, y, centres)
+            jt = _request(jt, code, y, centres, idle_continues)
             _compare(jt, builder, f"seed {seed} step {k} after request {command}")
             since = 0
         origin = builder.task.origin
@@ -126,7 +138,8 @@ def _shadow(seed: int, recklessness: float, steps: int, use_switcher: bool = Tru
         if info.done:
             break
     adapter.close()
-    return {"stats": dataclasses.asdict(builder.stats), "modes": modes}
+    stats = dataclasses.asdict(builder.stats)
+    return {"stats": stats, "modes": modes, "continued_idle": continued_idle[0]}
 
 
 def test_rules_follow_the_host_builder_step_by_step():
@@ -155,3 +168,11 @@ def test_direct_mode_rules_follow_the_host_builder():
     out = _shadow(152, 1.0, 80, use_switcher=False)
     for name in ("accepted_directly", "completed", "idle_in_lane_change"):
         assert out["stats"][name] > 0, out["stats"]
+
+
+def test_idle_continues_rules_follow_the_host_builder():
+    # seed 154 again: its IDLE mid-manoeuvre (step 91) now continues the lane change (the
+    # host says so, and the rules agree with it at every step) instead of becoming "keep
+    # the target lane"; the builder still counts it
+    out = _shadow(154, 1.0, 110, idle_continues=True)
+    assert out["continued_idle"] == out["stats"]["idle_in_lane_change"] > 0, out

@@ -82,7 +82,8 @@ class Controller:
       n_max: the iOCP step limit.
       use_switcher, lesser_evil: the builder's switching settings (static).
       include_target_cost, abort_solves_keep: the builder's settings (static).
-      abort_only_for_target_lane: the builder's setting of that name (static).
+      abort_only_for_target_lane, idle_continues: the builder's settings of those names
+        (static).
     """
 
     templates: Templates
@@ -94,6 +95,7 @@ class Controller:
     include_target_cost: bool = static(False)
     abort_solves_keep: bool = static(False)
     abort_only_for_target_lane: bool = static(False)
+    idle_continues: bool = static(False)
 
 
 def controller(builder: Any) -> Controller:
@@ -120,6 +122,7 @@ def controller(builder: Any) -> Controller:
         include_target_cost=switcher.include_target_cost,
         abort_solves_keep=builder.abort_solves_keep,
         abort_only_for_target_lane=builder.abort_only_for_target_lane,
+        idle_continues=builder.idle_continues,
     )
 
 

@@ -23,6 +23,7 @@ runs in; the planner draws from ``jax.random.fold_in(key(seed), 1)``.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple, Protocol
 
 import jax
@@ -255,7 +256,13 @@ class _Planned(NamedTuple):
     decision: dict[str, Array]
 
 
-def _plan(settings: LoopSettings, planner: GraphPlanner, road: Road, c: Carry) -> _Planned:
+def _plan(
+    settings: LoopSettings,
+    planner: GraphPlanner,
+    road: Road,
+    c: Carry,
+    idle_continues: bool = False,
+) -> _Planned:
     """The observation, and the plan and its request when one is due."""
     seen, p, gaps = scene_record(settings, c.scene, road)
     centres, y = road.lane_y, p.ego[1]
@@ -276,7 +283,7 @@ def _plan(settings: LoopSettings, planner: GraphPlanner, road: Road, c: Carry) -
         tasks.feedback_status,
         sub,
     )
-    going_on = continues(tasks, command, y, centres)
+    going_on = continues(tasks, command, y, centres, idle_continues)
     idle_mid = (command == IDLE) & in_progress(tasks, y, centres)
     unsafe = ~going_on & unsafe_at_decision(gaps, lane_offset(command), tasks.task.lane)
     decision = {
@@ -292,7 +299,7 @@ def _plan(settings: LoopSettings, planner: GraphPlanner, road: Road, c: Carry) -
     return _Planned(
         seen,
         p,
-        _where(plan_now, request(tasks, command, y, centres), tasks),
+        _where(plan_now, request(tasks, command, y, centres, idle_continues), tasks),
         _where(plan_now, memory, c.memory),
         key,
         jnp.where(plan_now, command, c.command),
@@ -371,7 +378,7 @@ def episode_step(
 ) -> tuple[Carry, StepRecord]:
     """One control step of one episode (see the module docstring); ``vmap`` it for a
     batch, in which each episode computes all three of the switcher's solves."""
-    pl = _plan(settings, planner, road, c)
+    pl = _plan(settings, planner, road, c, controller.idle_continues)
     u, outcome, solver = solve(controller, pl.p, pl.tasks, c.solver)
     return _act(settings, controller, road, c, pl, u, outcome, solver)
 
@@ -386,7 +393,8 @@ def batch_step(
 ) -> tuple[Carry, StepRecord]:
     """One control step of a batch of episodes (a leading axis on ``c``), the solves
     scheduled by :func:`~.control.solve_batch` (the iOCP only where it was decided)."""
-    pl = jax.vmap(_plan, in_axes=(None, None, None, 0))(settings, planner, road, c)
+    plan = functools.partial(_plan, idle_continues=controller.idle_continues)
+    pl = jax.vmap(plan, in_axes=(None, None, None, 0))(settings, planner, road, c)
     u, outcome, solver = solve_batch(controller, pl.p, pl.tasks, c.solver, chunk)
     act = jax.vmap(_act, in_axes=(None, None, None, 0, 0, 0, 0, 0))
     return act(settings, controller, road, c, pl, u, outcome, solver)

@@ -6,7 +6,8 @@ that B episodes in different tasks advance in one program. Each function is the 
 method it names, rule for rule (``tests/closed_loop`` drives both on the same inputs):
 
 * :func:`request` is :meth:`MPCBuilder.request` (a repeated lane change continues the one
-  in progress; IDLE mid-manoeuvre becomes "keep the target lane"; a lane off the road is
+  in progress; IDLE mid-manoeuvre becomes "keep the target lane", or with
+  ``idle_continues`` continues it too; a lane off the road is
   refused; the pending switch asked for again keeps its iOCP count);
 * :func:`advance` is :meth:`MPCBuilder._advance` (the switcher's mode applied to the task
   and the statistics) followed by the abort of a lane change that turned infeasible
@@ -114,9 +115,19 @@ def in_progress(tasks: BuilderTasks, ego_y: Array, lane_centers: Array) -> Array
     return task.is_lane_change & (jnp.abs(ego_y - lane_centers[task.lane]) >= LANE_REACHED)
 
 
-def continues(tasks: BuilderTasks, command: Array, ego_y: Array, lane_centers: Array) -> Array:
-    """:meth:`MPCBuilder.continues`: ``command`` repeats the lane change in progress."""
-    return (command == tasks.task.command) & in_progress(tasks, ego_y, lane_centers)
+def continues(
+    tasks: BuilderTasks,
+    command: Array,
+    ego_y: Array,
+    lane_centers: Array,
+    idle_continues: bool = False,
+) -> Array:
+    """:meth:`MPCBuilder.continues`: ``command`` repeats the lane change in progress, or
+    is IDLE with ``idle_continues`` (static)."""
+    repeat = command == tasks.task.command
+    if idle_continues:
+        repeat = repeat | (command == IDLE)
+    return repeat & in_progress(tasks, ego_y, lane_centers)
 
 
 def _retarget(tasks: BuilderTasks, task: TaskCode) -> BuilderTasks:
@@ -124,7 +135,13 @@ def _retarget(tasks: BuilderTasks, task: TaskCode) -> BuilderTasks:
     return tasks._replace(target=task, n_iocp=jnp.where(new, 0, tasks.n_iocp))
 
 
-def request(tasks: BuilderTasks, command: Array, ego_y: Array, lane_centers: Array) -> BuilderTasks:
+def request(
+    tasks: BuilderTasks,
+    command: Array,
+    ego_y: Array,
+    lane_centers: Array,
+    idle_continues: bool = False,
+) -> BuilderTasks:
     """:meth:`MPCBuilder.request`: a new command from the planner.
 
     Args:
@@ -132,13 +149,14 @@ def request(tasks: BuilderTasks, command: Array, ego_y: Array, lane_centers: Arr
       command: the command's code (IDLE, LANE_LEFT, LANE_RIGHT).
       ego_y: the ego's lateral position in the observation the command was given for.
       lane_centers: ``(L,)`` the road's lane centres.
+      idle_continues: the builder's setting of that name (static).
     """
     current = tasks.task
     n_lanes = lane_centers.shape[-1]
     stats = tasks.stats
-    going_on = continues(tasks, command, ego_y, lane_centers)
+    going_on = continues(tasks, command, ego_y, lane_centers, idle_continues)
     changing = command != IDLE
-    idle_mid = ~going_on & ~changing & in_progress(tasks, ego_y, lane_centers)
+    idle_mid = ~changing & in_progress(tasks, ego_y, lane_centers)
     stats = _count(stats, "idle_in_lane_change", idle_mid)
     lane = current.lane + lane_offset(command)
     refused = ~going_on & changing & ((lane < 0) | (lane >= n_lanes))

@@ -165,6 +165,7 @@ def highway_builder(
     lesser_evil: bool = True,
     abort_solves_keep: bool = False,
     abort_only_for_target_lane: bool = False,
+    idle_continues: bool = False,
     n_slots: int = 6,
     min_ess: float = 0.0,
     trig: str = "xla",
@@ -194,6 +195,9 @@ def highway_builder(
         own (see :class:`MPCBuilder`); False checks it with the lane change's inputs.
       abort_only_for_target_lane: a lane change failing only on its longitudinal
         constraints is not aborted (see :class:`MPCBuilder`).
+      idle_continues: IDLE while a lane change is in progress continues it, with its gap
+        constraints and abort test (see :class:`MPCBuilder`); False: it becomes "keep the
+        target lane".
       n_slots: surrounding-vehicle slots.
       min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
         see :class:`~mpcbuilder.solvers.MPPI`).
@@ -228,5 +232,6 @@ def highway_builder(
         lesser_evil=lesser_evil,
         abort_solves_keep=abort_solves_keep,
         abort_only_for_target_lane=abort_only_for_target_lane,
+        idle_continues=idle_continues,
         use_switcher=use_switcher,
     )
