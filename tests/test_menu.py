@@ -52,10 +52,28 @@ def test_refused_and_continuing_commands(builder):
     moving = dataclasses.replace(obs, ego=np.array([1.0, 1.0, 0.0, 25.0]))
     menu = {e.command: e for e in builder.feasibility_menu(moving)}
     assert menu[Command.LANE_RIGHT].verdict is Verdict.CONTINUES
+    assert menu[Command.IDLE].verdict is not Verdict.CONTINUES  # "keep the target lane"
+
+
+def test_idle_mid_manoeuvre_continues_only_with_idle_continues(builder):
+    obs = _scene(0.0, [])
+    moving = dataclasses.replace(obs, ego=np.array([1.0, 1.0, 0.0, 25.0]))  # 1 m across
+    for idle_continues, after in ((False, "IDLE"), (True, "LANE_RIGHT")):
+        b = highway_builder(num_samples=64, idle_continues=idle_continues)
+        b.reset(obs)
+        b.request(Command.LANE_RIGHT, obs)
+        b.step(obs)
+        assert b.task.command is Command.LANE_RIGHT and b.lane_change_in_progress(moving)
+        menu = {e.command: e for e in b.feasibility_menu(moving)}
+        assert (menu[Command.IDLE].verdict is Verdict.CONTINUES) is idle_continues
+        b.request(Command.IDLE, moving)
+        # the target: the lane change itself (its gap constraints), or keeping lane 1
+        assert b.target.command.name == after and b.target.lane == 1
+        assert b.stats.idle_in_lane_change == 1
 
 
 def test_one_compilation_per_tuple_of_structures(builder):
-    from mpcbuilder.driving.builder import _MENU_CHECK
+    from mpcbuilder.driving.menu import _MENU_CHECK
 
     obs = _scene(4.0, [[30.0, 4.0, 20.0, 0.0]])
     builder.reset(obs)

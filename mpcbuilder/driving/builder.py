@@ -21,12 +21,11 @@ from mpcbuilder.driving.assigner import Assigner, HighwayAssigner
 from mpcbuilder.driving.commands import MPC_COMMANDS, Command
 from mpcbuilder.driving.composer import Composer
 from mpcbuilder.driving.feedback import Feedback, SwitchStatus
-from mpcbuilder.driving.menu import MenuEntry, Verdict, check_all
+from mpcbuilder.driving.menu import MenuEntry, menu_for
 from mpcbuilder.driving.scene import Observation
 from mpcbuilder.driving.step_report import LANE_REACHED, BuilderStats, StepReport
 from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.feasibility import check_feasibility
-from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.report import Violation
 from mpcbuilder.solvers.mppi import MPPI
 from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
@@ -35,14 +34,6 @@ from mpcbuilder.switcher import Mode, Switcher, SwitcherState, SwitchResult
 def _ego_xy(states: dict[str, Any]) -> Any:
     """The switcher's readout: predicted ego ``(x, y)`` per stage, ``(N + 1, 2)``."""
     return jnp.stack([states["x"], states["y"]], axis=-1)
-
-
-def _ego_state(obs: Observation) -> dict[str, np.ndarray]:
-    """The measured ego state ``x(t)`` as the OCPs' named float32 components."""
-    return dict(zip(("x", "y", "theta", "v"), obs.ego.astype(np.float32), strict=True))
-
-
-_MENU_CHECK = StructureCache(check_all, maxsize=32, name="feasibility_menu")
 
 
 class MPCBuilder:
@@ -228,7 +219,7 @@ class MPCBuilder:
         for scene in scenes:
             ocps = {t: self.composer(self.assigner.assign(t, scene)) for t in (keep, change)}
             state = self.switcher.init(ocps[keep], 0)
-            x0 = _ego_state(scene)
+            x0 = scene.ego_state()
             for prev, target in pairs:
                 self.switcher.step(ocps[prev], ocps[target], state, x0)
             if self.abort_only_for_target_lane:  # the abort test's target-lane check
@@ -251,28 +242,7 @@ class MPCBuilder:
           One :class:`mpcbuilder.driving.menu.MenuEntry` per command, in order.
         """
         self._require_reset()
-        entries: list[MenuEntry | None] = []
-        checked: list[tuple[int, Task]] = []
-        for i, command in enumerate(commands):
-            if self.continues(command, obs):
-                entries.append(MenuEntry(command, Verdict.CONTINUES))
-                continue
-            try:
-                task = resolve(command, self._task.lane, obs.n_lanes)
-            except TaskRefused as err:
-                entries.append(MenuEntry(command, Verdict.REFUSED, reason=str(err)))
-                continue
-            entries.append(None)
-            checked.append((i, task))
-        if checked:
-            ocps = tuple(self.composer(self.assigner.assign(t, obs)) for _, t in checked)
-            state = self._state.solver
-            results = _MENU_CHECK(ocps, _ego_state(obs), state.nominal, state.u_prev)
-            for (i, _), ocp, feas in zip(checked, ocps, results, strict=True):
-                violation = feas.violation(ocp)
-                verdict = Verdict.FEASIBLE if violation is None else Verdict.INFEASIBLE
-                entries[i] = MenuEntry(commands[i], verdict, violation)
-        return tuple(e for e in entries if e is not None)
+        return menu_for(self, obs, commands)
 
     # ----- commands --------------------------------------------------------------------
     def lane_change_in_progress(self, obs: Observation) -> bool:
@@ -337,7 +307,7 @@ class MPCBuilder:
         self._require_reset()
         if command is not None and command != self._last_command:
             self.request(command, obs)
-        x0 = _ego_state(obs)
+        x0 = obs.ego_state()
         target_ocp = self.composer(self.assigner.assign(self._target, obs))
         # Most steps have no switch pending: then O_prev is O_target (same task, same
         # observation), and assigning and composing it twice would only cost time.

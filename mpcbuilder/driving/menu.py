@@ -7,8 +7,8 @@ switcher (eq. 15), all of them in one compiled call, and the planner reads which
 feasible right now and, for the others, the structured reason.
 
 :class:`MenuEntry` is one command's verdict; :func:`check_all` is the compiled part (a
-tuple of OCPs, one dispatch); :meth:`mpcbuilder.driving.MPCBuilder.feasibility_menu` builds the
-OCPs from an observation and calls it.
+tuple of OCPs, one dispatch); :func:`menu_for` builds the OCPs of a builder's commands from
+an observation and calls it (:meth:`mpcbuilder.driving.MPCBuilder.feasibility_menu`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from mpcbuilder.driving.commands import Command
+from mpcbuilder.driving.tasks import Task, TaskRefused, resolve
 from mpcbuilder.feasibility import Feasibility, check_feasibility
+from mpcbuilder.jit_cache import StructureCache
 from mpcbuilder.ocp import OCP
 from mpcbuilder.primitive import Array
 from mpcbuilder.report import Violation
@@ -68,3 +70,34 @@ def check_all(
     (jit it through a :class:`mpcbuilder.jit_cache.StructureCache`: one compilation per
     tuple of structures)."""
     return tuple(check_feasibility(o, x0, previous_inputs, u_prev) for o in ocps)
+
+
+_MENU_CHECK = StructureCache(check_all, maxsize=32, name="feasibility_menu")
+
+
+def menu_for(builder: Any, obs: Any, commands: Sequence[Command]) -> tuple[MenuEntry, ...]:
+    """:meth:`~mpcbuilder.driving.MPCBuilder.feasibility_menu` on the builder's public
+    state: each command resolved as the builder's ``request`` would, and the checks of
+    those with a target OCP in one compiled call."""
+    entries: list[MenuEntry | None] = []
+    checked: list[tuple[int, Task]] = []
+    for i, command in enumerate(commands):
+        if builder.continues(command, obs):
+            entries.append(MenuEntry(command, Verdict.CONTINUES))
+            continue
+        try:
+            task = resolve(command, builder.task.lane, obs.n_lanes)
+        except TaskRefused as err:
+            entries.append(MenuEntry(command, Verdict.REFUSED, reason=str(err)))
+            continue
+        entries.append(None)
+        checked.append((i, task))
+    if checked:
+        ocps = tuple(builder.composer(builder.assigner.assign(t, obs)) for _, t in checked)
+        state = builder.solver_state
+        results = _MENU_CHECK(ocps, obs.ego_state(), state.nominal, state.u_prev)
+        for (i, _), ocp, feas in zip(checked, ocps, results, strict=True):
+            violation = feas.violation(ocp)
+            verdict = Verdict.FEASIBLE if violation is None else Verdict.INFEASIBLE
+            entries[i] = MenuEntry(commands[i], verdict, violation)
+    return tuple(e for e in entries if e is not None)

@@ -91,6 +91,10 @@ class Observation:
         idx = np.argmin(np.abs(np.asarray(y)[..., None] - self.lane_centers), axis=-1)
         return int(idx) if np.ndim(idx) == 0 else idx
 
+    def ego_state(self) -> dict[str, np.ndarray]:
+        """The measured ego state ``x(t)`` as the OCPs' named float32 components."""
+        return dict(zip(("x", "y", "theta", "v"), self.ego.astype(np.float32), strict=True))
+
     @property
     def ego_lane(self) -> int:
         """The lane whose centre is closest to the ego (not the builder's target lane)."""

@@ -257,11 +257,7 @@ class _Planned(NamedTuple):
 
 
 def _plan(
-    settings: LoopSettings,
-    planner: GraphPlanner,
-    road: Road,
-    c: Carry,
-    idle_continues: bool = False,
+    settings: LoopSettings, planner: GraphPlanner, road: Road, c: Carry, idle_continues: bool
 ) -> _Planned:
     """The observation, and the plan and its request when one is due."""
     seen, p, gaps = scene_record(settings, c.scene, road)
