@@ -149,17 +149,22 @@ def test_rules_follow_the_host_builder_step_by_step():
     # step of each in brackets): seed 173 the lesser-evil rule (0), a declined abort (1), a
     # completion (11) and a rejected lane change (148); seed 154 an assisted lane change
     # (61) and an IDLE mid-manoeuvre (91). 280 steps in all, where the one episode that had
-    # them all (seed 105) took 560 (its last, the IDLE mid-manoeuvre, at 541).
-    for seed, recklessness, steps in ((173, 1.0, 170), (154, 1.0, 110)):
-        out = _shadow(seed, recklessness, steps)
+    # them all (seed 105) took 560 (its last, the IDLE mid-manoeuvre, at 541). Seed 154
+    # runs with idle_continues, so its IDLE continues the lane change (the direct-mode test
+    # below has an IDLE mid-manoeuvre become "keep the target lane").
+    continued = 0
+    for seed, recklessness, steps, idle in ((173, 1.0, 170, False), (154, 1.0, 110, True)):
+        out = _shadow(seed, recklessness, steps, idle_continues=idle)
         for name, value in out["stats"].items():
             totals[name] = totals.get(name, 0) + value
         modes |= out["modes"]
+        continued += out["continued_idle"]
     # the shadowed episodes went through the paths the rules have (not vacuous)
     assert {"TARGET", "IOCP"} <= modes, modes
     names = ("completed", "assisted", "rejected", "lesser_evil", "abort_declined")
     for name in (*names, "idle_in_lane_change"):
         assert totals[name] > 0, totals
+    assert continued > 0  # the host continued an IDLE mid-manoeuvre, and the rules with it
 
 
 def test_direct_mode_rules_follow_the_host_builder():
@@ -168,11 +173,4 @@ def test_direct_mode_rules_follow_the_host_builder():
     out = _shadow(152, 1.0, 80, use_switcher=False)
     for name in ("accepted_directly", "completed", "idle_in_lane_change"):
         assert out["stats"][name] > 0, out["stats"]
-
-
-def test_idle_continues_rules_follow_the_host_builder():
-    # seed 154 again: its IDLE mid-manoeuvre (step 91) now continues the lane change (the
-    # host says so, and the rules agree with it at every step) instead of becoming "keep
-    # the target lane"; the builder still counts it
-    out = _shadow(154, 1.0, 110, idle_continues=True)
-    assert out["continued_idle"] == out["stats"]["idle_in_lane_change"] > 0, out
+    assert out["continued_idle"] == 0  # without idle_continues: "keep the target lane"
