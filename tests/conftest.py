@@ -62,6 +62,13 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto`` (pyproject's addopts): one worker per core this process may run on (a
+    container's or ``taskset``'s share, not the machine's count), at most four, where the
+    longest test files rather than the number of workers set the suite's wall time."""
+    return max(1, min(len(os.sched_getaffinity(0)), 4))
+
+
 @pytree_dataclass
 class Odometer(Primitive):
     """Distance travelled ``odo`` (own state, ``d odo / dt = v``), with a target and a limit.

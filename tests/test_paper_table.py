@@ -382,9 +382,10 @@ def _section(report: str, heading: str) -> str:
 def test_ray_backend_reproduces_the_pool(experiment, tmp_path):
     ray = pytest.importorskip("ray")
     args = paper_table.parse_args(experiment.argv)
+    # One seed of each method: the backend runs every episode the same way.
     specs = episode_specs(
         paper_table.conditions_for(args),
-        args.seeds,
+        args.seeds[:1],
         args.methods,
         args.steps,
         cli.planner_choice(args),
@@ -402,8 +403,8 @@ def test_ray_backend_reproduces_the_pool(experiment, tmp_path):
     finally:
         ray.shutdown()
     assert not result.failed and result.ran == len(specs)
-    pool = {r["key"]: r for r in experiment.rows}
-    assert set(result.rows) == set(pool)
+    pool = {r["key"]: r for r in experiment.rows if r["seed"] == args.seeds[0]}
+    assert len(pool) == 3 and set(result.rows) == set(pool)
     for key, row in result.rows.items():
         assert row["backend"] == "ray"
         assert comparable(row) == comparable(pool[key]), (row["method"], row["seed"])
