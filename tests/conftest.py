@@ -69,6 +69,18 @@ def pytest_xdist_auto_num_workers(config) -> int:
     return max(1, min(len(os.sched_getaffinity(0)), 4))
 
 
+@pytest.fixture
+def local_ray(monkeypatch):
+    """A local Ray cluster of two CPUs for one test, shut down after it. Its workers run
+    at the tests' priority: Ray starts them at niceness 15, at which they starve beside
+    the suite's other pytest worker (a 3-episode test took minutes)."""
+    ray = pytest.importorskip("ray")
+    monkeypatch.setenv("RAY_worker_niceness", "0")  # read by the raylet ray.init starts
+    ray.init(num_cpus=2, include_dashboard=False)
+    yield ray
+    ray.shutdown()
+
+
 @pytree_dataclass
 class Odometer(Primitive):
     """Distance travelled ``odo`` (own state, ``d odo / dt = v``), with a target and a limit.

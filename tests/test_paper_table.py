@@ -379,8 +379,7 @@ def _section(report: str, heading: str) -> str:
 @pytest.mark.ray
 # JAX warns on any fork; Ray starts its daemons with fork + exec (no JAX state survives).
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
-def test_ray_backend_reproduces_the_pool(experiment, tmp_path):
-    ray = pytest.importorskip("ray")
+def test_ray_backend_reproduces_the_pool(experiment, tmp_path, local_ray):
     args = paper_table.parse_args(experiment.argv)
     # One seed of each method: the backend runs every episode the same way.
     specs = episode_specs(
@@ -391,17 +390,13 @@ def test_ray_backend_reproduces_the_pool(experiment, tmp_path):
         cli.planner_choice(args),
         args.samples,
     )
-    ray.init(num_cpus=2, include_dashboard=False)
-    try:
-        result = run_experiment(
-            specs,
-            tmp_path / "ray.jsonl",
-            ray_address="local",
-            progress=False,
-            settings=RunSettings(jax_cache_dir=str(experiment.cache), warmup="minimal"),
-        )
-    finally:
-        ray.shutdown()
+    result = run_experiment(
+        specs,
+        tmp_path / "ray.jsonl",
+        ray_address="local",
+        progress=False,
+        settings=RunSettings(jax_cache_dir=str(experiment.cache), warmup="minimal"),
+    )
     assert not result.failed and result.ran == len(specs)
     pool = {r["key"]: r for r in experiment.rows if r["seed"] == args.seeds[0]}
     assert len(pool) == 3 and set(result.rows) == set(pool)

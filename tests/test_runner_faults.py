@@ -179,32 +179,27 @@ def test_settings_reject_nonsense():
 @pytest.mark.ray
 # JAX warns on any fork; Ray starts its daemons with fork + exec (no JAX state survives).
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
-def test_ray_replaces_dead_and_hung_actors_and_records_failures(tmp_path):
-    ray = pytest.importorskip("ray")
+def test_ray_replaces_dead_and_hung_actors_and_records_failures(tmp_path, local_ray):
     faults = {1: "ok", 2: "die_once", 3: "die", 4: "hang", 6: "raise"}
     specs = _specs(tmp_path, faults)
     jsonl = tmp_path / "episodes.jsonl"
-    ray.init(num_cpus=2, include_dashboard=False)
-    try:
-        result = run_experiment(
-            list(specs.values()),
-            jsonl,
-            ray_address="local",
-            settings=_settings(3.0),
-            progress=False,
-        )
-        # A batch whose actor dies under one of its episodes runs again, whole.
-        batch = fault_batch({31: "ok", 32: "die_once"}, tmp_path)
-        batched = run_experiment(
-            batch,
-            tmp_path / "batch.jsonl",
-            ray_address="local",
-            batch=2,
-            settings=_settings(3.0),
-            progress=False,
-        )
-    finally:
-        ray.shutdown()
+    result = run_experiment(
+        list(specs.values()),
+        jsonl,
+        ray_address="local",
+        settings=_settings(3.0),
+        progress=False,
+    )
+    # A batch whose actor dies under one of its episodes runs again, whole.
+    batch = fault_batch({31: "ok", 32: "die_once"}, tmp_path)
+    batched = run_experiment(
+        batch,
+        tmp_path / "batch.jsonl",
+        ray_address="local",
+        batch=2,
+        settings=_settings(3.0),
+        progress=False,
+    )
     assert result.backend == "ray" and result.workers == 2
     _check_outcomes(result, specs, jsonl, "ray", faults)
     assert batched.workers == 1 and not batched.failures
