@@ -62,18 +62,11 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-def pytest_xdist_auto_num_workers(config) -> int:
-    """``-n auto`` (pyproject's addopts): one worker per core this process may run on (a
-    container's or ``taskset``'s share, not the machine's count), at most four, where the
-    longest test files rather than the number of workers set the suite's wall time."""
-    return max(1, min(len(os.sched_getaffinity(0)), 4))
-
-
 @pytest.fixture
 def local_ray(monkeypatch):
     """A local Ray cluster of two CPUs for one test, shut down after it. Its workers run
     at the tests' priority: Ray starts them at niceness 15, at which they starve beside
-    the suite's other pytest worker (a 3-episode test took minutes)."""
+    any other busy process (under pytest-xdist a 3-episode test took 564 s)."""
     ray = pytest.importorskip("ray")
     monkeypatch.setenv("RAY_worker_niceness", "0")  # read by the raylet ray.init starts
     ray.init(num_cpus=2, include_dashboard=False)
