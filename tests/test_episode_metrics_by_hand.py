@@ -175,7 +175,9 @@ def direct_builder():
 
     # The path is scripted, so K plays no part; 256 as the suite's other direct-mode loops
     # shares their compiled steps (K = 16 compiled a set for this file alone, ~7 s).
-    return highway_builder(num_samples=256, use_switcher=False)
+    # IDLE as "keep the target lane" (the highway default continues the lane change): the
+    # path whose dropped constraints the IDLE metric is about.
+    return highway_builder(num_samples=256, use_switcher=False, idle_continues=False)
 
 
 def test_direct_repeats_continue_and_idle_mid_change_is_counted(direct_builder):
@@ -385,6 +387,34 @@ def test_idle_mid_change_followed_by_a_crash_is_unsafe():
     assert m["idle_in_lane_change"] == 2
     assert m["idle_in_lane_change_unsafe"] == 1
     assert m["idle_in_lane_change_min_gap_m"] == pytest.approx(6.0)  # min(6, 8)
+
+
+def test_idle_mid_change_window_ends_when_the_task_leaves_the_lane():
+    # Lane 1 -> 0 begun (y 4.0 -> 2.6), IDLE at k = 2 (y = 3.0) while moving into lane 0,
+    # then the lane change is aborted at step 4 (the task's lane back to 1) and the ego
+    # returns to lane 1 by k = 7. Lane 0's leader is 7 m ahead at k = 3 (safe); at k = 5, 6,
+    # after the abort, a car in lane 0 is 3 m from where the ego would be, beside an ego
+    # that is no longer going there. The manoeuvre's remainder is k = 2..4 (the state
+    # reached under the lane change's task): min gap 7, safe. Read to the episode's end
+    # (the ego never settles in lane 0) it would be 3 m, and with the crash, unsafe twice.
+    ys = [4.0, 3.6, 3.0, 2.6, 2.6, 3.0, 3.6, 4.0, 4.0]
+    task = [0, 0, 0, 0, 1, 1, 1, 1]
+    gaps = [[[20.0, 20.0], [20.0, 20.0], [20.0, 20.0]] for _ in ys]
+    gaps[3][0] = [7.0, 20.0]
+    gaps[5][0] = [3.0, 20.0]
+    gaps[6][0] = [20.0, 3.0]
+    decisions = [_decision(2, "IDLE", 0, idle_in_lane_change=True)]
+    for crashed in (False, True):
+        log = _log(ys, gaps, task, crashed=crashed, decisions=decisions)
+        m = summarize(log, LANES, 100)
+        assert m["idle_in_lane_change"] == 1
+        assert m["idle_in_lane_change_unsafe"] == 0, crashed
+        assert m["idle_in_lane_change_min_gap_m"] == pytest.approx(7.0)
+    # Had the task stayed on lane 0 (IDLE keeping it), the remainder runs to the end: 3 m.
+    log = _log(ys, gaps, [0] * 8, decisions=decisions)
+    m = summarize(log, LANES, 100)
+    assert m["idle_in_lane_change_unsafe"] == 1
+    assert m["idle_in_lane_change_min_gap_m"] == pytest.approx(3.0)
 
 
 # ----------------------------------------------------------------------------------------

@@ -52,7 +52,8 @@ def test_refused_and_continuing_commands(builder):
     moving = dataclasses.replace(obs, ego=np.array([1.0, 1.0, 0.0, 25.0]))
     menu = {e.command: e for e in builder.feasibility_menu(moving)}
     assert menu[Command.LANE_RIGHT].verdict is Verdict.CONTINUES
-    assert menu[Command.IDLE].verdict is not Verdict.CONTINUES  # "keep the target lane"
+    # the highway default: IDLE continues the lane change too
+    assert menu[Command.IDLE].verdict is Verdict.CONTINUES
 
 
 def test_idle_mid_manoeuvre_continues_only_with_idle_continues(builder):

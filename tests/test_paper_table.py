@@ -497,35 +497,54 @@ def test_controller_options_reach_the_builder_only_where_set():
     assert names == ["main", "braking_leader", "ess_floor"]
 
 
-def test_the_iocp_margin_reaches_lvlm_mpcbuilder_only():
+def test_the_default_s_three_options_and_the_conditions_without_them():
     from benchmarks.experiment.factories import make_builder
     from benchmarks.experiment.options_report import option_conditions
 
-    main = episode_specs([CONDITIONS["main"]], [100])[0]
-    assert "iocp_margin" not in main.builder  # earlier rows keep their keys
-    assert make_builder(main).switcher.weights.shape == (2,)  # the paper's (rho_g, rho_h)
-    (spec,) = episode_specs([CONDITIONS["iocp_margin"]], [100])  # no direct method
-    assert spec.method == "mpcbuilder" and spec.builder["iocp_margin"] == 1.0
-    assert spec.key != main.key
-    assert float(make_builder(spec).switcher.weights["margin"]) == 1.0
-    args = paper_table.parse_args(["--iocp-margin"])
+    def settings(name):
+        return {s.method: s for s in episode_specs([CONDITIONS[name]], [100])}
+
+    three = {"iocp_margin", "turned_bodies", "idle_continues"}
+    main = settings("main")
+    assert main["mpcbuilder"].builder["iocp_margin"] == 1.0  # only LVLM-MPCBuilder's iOCP
+    assert "iocp_margin" not in main["direct"].builder
+    for m in ("mpcbuilder", "direct"):
+        assert main[m].builder["turned_bodies"] is True
+        assert main[m].builder["idle_continues"] is True  # both request through the builder
+    b = make_builder(main["mpcbuilder"])
+    assert float(b.switcher.weights["margin"]) == 1.0 and b.assigner.vehicles.heading == "theta"
+    assert b.idle_continues and make_builder(main["direct"]).idle_continues
+    # the default before all three: no key of any, so its rows are those measured as main
+    before = settings("previous_default")
+    for m in ("mpcbuilder", "direct"):
+        assert not three & set(before[m].builder)
+        assert before[m].key != main[m].key
+    b = make_builder(before["mpcbuilder"])
+    assert b.switcher.weights.shape == (2,) and b.assigner.vehicles.heading is None
+    assert not b.idle_continues
+    # each alone, as measured before; all three together is main
+    for name, key in (("iocp_margin", "iocp_margin"), ("idle_continues", "idle_continues")):
+        (alone,) = settings(name).values()  # no direct method
+        assert three & set(alone.builder) == {key}, name
+    turned = settings("turned_bodies")
+    assert three & set(turned["direct"].builder) == {"turned_bodies"}
+    pair = settings("turned_margin")["mpcbuilder"]
+    assert three & set(pair.builder) == {"iocp_margin", "turned_bodies"}
+    assert settings("turned_margin_idle")["mpcbuilder"].key == main["mpcbuilder"].key
+    # Table I literally: neither Table I departure; IDLE continuing is not a Table I form
+    literal = settings("literal")["mpcbuilder"]
+    assert three & set(literal.builder) == {"idle_continues"}
+    args = paper_table.parse_args(["--previous-default", "--iocp-margin", "--turned-margin-idle"])
     conditions = paper_table.conditions_for(args)
-    assert [c.name for c in conditions] == ["main", "iocp_margin"]
-    assert [c.name for c in option_conditions(conditions)] == ["iocp_margin"]
-
-
-def test_turned_margin_is_both_options_on_lvlm_mpcbuilder():
-    from benchmarks.experiment.factories import make_builder
-
-    (spec,) = episode_specs([CONDITIONS["turned_margin"]], [100])  # no direct method
-    assert spec.builder["iocp_margin"] == 1.0 and spec.builder["turned_bodies"] is True
-    b = make_builder(spec)
-    assert float(b.switcher.weights["margin"]) == 1.0
-    assert b.assigner.vehicles.heading == "theta"
-    alone = [episode_specs([CONDITIONS[c]], [100])[0].key for c in ("iocp_margin", "turned_bodies")]
-    assert spec.key not in alone
-    args = paper_table.parse_args(["--turned-margin"])
-    assert [c.name for c in paper_table.conditions_for(args)] == ["main", "turned_margin"]
+    names = [c.name for c in conditions]
+    assert names[0] == "main" and set(names) == {
+        "main",
+        "previous_default",
+        "iocp_margin",
+        "turned_margin_idle",
+    }
+    # turned_margin_idle is the default: not an option of its own
+    assert {c.name for c in option_conditions(conditions)} == {"previous_default", "iocp_margin"}
 
 
 def test_the_abort_option_reaches_lvlm_mpcbuilder_only():

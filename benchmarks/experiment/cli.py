@@ -149,29 +149,37 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
     what.add_argument(
         "--iocp-margin",
         action="store_true",
-        help="add LVLM-MPCBuilder with an iOCP that aims 1 m inside the target's feasible "
-        "set (beyond the paper)",
+        help="add LVLM-MPCBuilder with the iOCP margin alone (of the default's three "
+        "departures from the paper's iOCP and keep-out region)",
     )
     what.add_argument(
         "--turned-bodies",
         action="store_true",
-        help="add both MPC methods with a keep-out region that accounts for the bodies' "
-        "headings (beyond the paper)",
+        help="add both MPC methods with turned bodies alone (of the default's three)",
     )
     what.add_argument(
         "--turned-margin",
         action="store_true",
-        help="add LVLM-MPCBuilder with --turned-bodies and --iocp-margin together",
+        help="add LVLM-MPCBuilder with turned bodies and the iOCP margin, IDLE keeping the "
+        "target lane (the default less IDLE continuing)",
+    )
+    what.add_argument(
+        "--previous-default",
+        action="store_true",
+        help="add both MPC methods as the default was before turned bodies, the iOCP margin "
+        "and IDLE continuing a lane change",
     )
     what.add_argument(
         "--idle-continues",
         action="store_true",
-        help="add LVLM-MPCBuilder continuing a lane change in progress on IDLE",
+        help="add LVLM-MPCBuilder continuing a lane change in progress on IDLE, alone (of "
+        "the default's three)",
     )
     what.add_argument(
         "--turned-margin-idle",
         action="store_true",
-        help="add LVLM-MPCBuilder with --turned-margin and --idle-continues together",
+        help="add LVLM-MPCBuilder with --turned-margin and --idle-continues together (the "
+        "default: the same episodes as main)",
     )
     what.add_argument(
         "--task-lane-leader",
@@ -392,6 +400,8 @@ def conditions_for(args: argparse.Namespace) -> list[Condition]:
         out.append(CONDITIONS["braking_abort"])
     if args.target_lane_abort:
         out.append(CONDITIONS["target_lane_abort"])
+    if args.previous_default:
+        out.append(CONDITIONS["previous_default"])
     if args.iocp_margin:
         out.append(CONDITIONS["iocp_margin"])
     if args.turned_bodies:

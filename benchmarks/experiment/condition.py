@@ -60,13 +60,17 @@ class Condition:
         only on its longitudinal constraints (:class:`~mpcbuilder.driving.MPCBuilder`).
       iocp_margin: LVLM-MPCBuilder's iOCP penalises ``max(0, g_B + margin)``: it aims this
         far inside the target's feasible set [m] (:class:`~mpcbuilder.Switcher`; 0: the
-        paper's penalty on ``g_B``).
+        paper's penalty on ``g_B``). None: the builder's default for ``literal``
+        (:func:`~mpcbuilder.driving.envs.highway_setup.highway_builder`: 1 m, 0 with the
+        ``iocp_margin`` part literal).
       turned_bodies: both MPC methods' keep-out region around the surrounding vehicles
         accounts for the bodies' headings (``SurroundingVehicles(heading="theta")``;
-        False: centre to centre, blind to heading).
-      idle_continues: LVLM-MPCBuilder continues a lane change in progress when the planner
+        False: centre to centre, blind to heading). None: the builder's default for
+        ``literal`` (True, False with the ``turned_bodies`` part literal).
+      idle_continues: both MPC methods continue a lane change in progress when the planner
         says IDLE, with its gap constraints and abort test (:class:`~mpcbuilder.driving.
-        MPCBuilder`; False: IDLE becomes "keep the target lane").
+        MPCBuilder`; False: IDLE becomes "keep the target lane"). None: the builder's
+        default (True, :func:`~mpcbuilder.driving.envs.highway_setup.highway_builder`).
       task_lane_leader: both MPC methods' ACC follows a kept lane's leader when it is
         nearer than the ego lane's (``HighwayAssigner.task_lane_leader``).
     """
@@ -87,7 +91,7 @@ class Condition:
     min_ess: float = 0.0
     abort_solves_keep: bool = False
     abort_only_for_target_lane: bool = False
-    iocp_margin: float = 0.0
-    turned_bodies: bool = False
+    iocp_margin: float | None = None
+    turned_bodies: bool | None = None
     task_lane_leader: bool = False
-    idle_continues: bool = False
+    idle_continues: bool | None = None

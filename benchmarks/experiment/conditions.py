@@ -190,50 +190,71 @@ TARGET_LANE_ABORT = Condition(
     abort_only_for_target_lane=True,
 )
 
-#: Beyond the paper: the iOCP aims 1 m inside the target's feasible set, against the
-#: rejections of gaps closing too slowly under the default ACC. Measured, not the default
-#: (yet): on seeds 100-399 it adds no near misses between bodies (docs/at_scale.md); the
-#: default is to be chosen with turned_bodies on the experiment's seeds (docs/design/iocp.md).
+#: The default until the builder took turned bodies, the iOCP margin and IDLE continuing
+#: a lane change together: the keep-out ellipse blind to heading, Algorithm 1's iOCP
+#: penalty on g_B, IDLE as "keep the target lane". Its episodes share the keys of the rows
+#: measured as ``main`` before (docs/design/iocp.md).
+PREVIOUS_DEFAULT = Condition(
+    "previous_default",
+    "both MPC methods as the default was before turned bodies, the iOCP margin and IDLE "
+    "continuing a lane change",
+    methods=("mpcbuilder", "direct"),
+    iocp_margin=0.0,
+    turned_bodies=False,
+    idle_continues=False,
+)
+
+#: The iOCP margin alone, as measured before it was part of the default: at 300 seeds
+#: 123 / 72 against 102 / 87, but on seed 3 an evasion passing 0.04 m from a car in the
+#: next lane, which the ellipse blind to heading allowed (docs/design/iocp.md).
 IOCP_MARGIN = Condition(
     "iocp_margin",
-    "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set (beyond the paper)",
+    "LVLM-MPCBuilder's iOCP aims 1 m inside the target's feasible set, alone (beyond the paper)",
     methods=("mpcbuilder",),
     iocp_margin=1.0,
+    turned_bodies=False,
+    idle_continues=False,
 )
 
-#: Beyond the paper: the keep-out ellipse grows with the bodies' headings. Against the
-#: near misses of a turned ego, whose corner the centre-to-centre ellipse does not cover.
+#: Turned bodies alone, as measured before they were part of the default.
 TURNED_BODIES = Condition(
     "turned_bodies",
-    "both MPC methods' keep-out region accounts for the bodies' headings (beyond the paper)",
+    "both MPC methods' keep-out region accounts for the bodies' headings, alone (beyond the paper)",
     methods=("mpcbuilder", "direct"),
+    iocp_margin=0.0,
     turned_bodies=True,
+    idle_continues=False,
 )
 
-#: Both: the margin's assists, whose one near miss (the seed-3 evasion of
-#: test_highway_loop) came from the keep-out ellipse blind to heading that turned_bodies
-#: mends. The candidate default of docs/design/iocp.md.
+#: Turned bodies and the margin with IDLE as "keep the target lane": the default less
+#: IDLE continuing. On seed 111 of the 30 it made an unsafe lane change after an IDLE
+#: mid-manoeuvre, which IDLE continuing removes (docs/design/iocp.md).
 TURNED_MARGIN = Condition(
     "turned_margin",
-    "turned_bodies and iocp_margin together (beyond the paper)",
+    "turned bodies and the iOCP margin, IDLE keeping the target lane (beyond the paper)",
     methods=("mpcbuilder",),
     iocp_margin=1.0,
     turned_bodies=True,
+    idle_continues=False,
 )
 
-#: Beyond the paper: IDLE while a lane change is in progress continues it (its gap
-#: constraints and abort test stay) instead of becoming "keep the target lane", which drops
-#: them: behind the unsafe lane changes after IDLE mid-manoeuvre (seed 282 of 100-399; seed
-#: 111 of the 30 under turned_margin). Alone, and with turned_margin (docs/design/iocp.md).
+#: IDLE continuing a lane change alone (its gap constraints and abort test stay, where
+#: "keep the target lane" drops them), as measured before it was part of the default.
 IDLE_CONTINUES = Condition(
     "idle_continues",
-    "LVLM-MPCBuilder continues a lane change in progress on IDLE (beyond the paper)",
+    "LVLM-MPCBuilder continues a lane change in progress on IDLE, alone (beyond the paper)",
     methods=("mpcbuilder",),
+    iocp_margin=0.0,
+    turned_bodies=False,
     idle_continues=True,
 )
+
+#: All three, named: the default since they were chosen together at 300 seeds and on the
+#: 30 (docs/at_scale.md, docs/design/iocp.md), so its episodes share main's keys; kept so
+#: that the commands of the measurements that chose it still run.
 TURNED_MARGIN_IDLE = Condition(
     "turned_margin_idle",
-    "turned_margin and idle_continues together (beyond the paper)",
+    "turned bodies, the iOCP margin and IDLE continuing a lane change (the default)",
     methods=("mpcbuilder",),
     iocp_margin=1.0,
     turned_bodies=True,
@@ -268,6 +289,7 @@ CONDITIONS: dict[str, Condition] = {
         ABORT_SOLVED,
         BRAKING_ABORT,
         TARGET_LANE_ABORT,
+        PREVIOUS_DEFAULT,
         IOCP_MARGIN,
         TURNED_BODIES,
         TURNED_MARGIN,

@@ -66,8 +66,8 @@ def make_builder(spec: EpisodeSpec) -> Any:
         task_lane_leader=b.get("task_lane_leader", False),
         abort_solves_keep=b.get("abort_solves_keep", False),
         abort_only_for_target_lane=b.get("abort_only_for_target_lane", False),
-        iocp_margin=b.get("iocp_margin"),  # absent: the paper's penalty on g_B
-        idle_continues=b.get("idle_continues", False),
+        iocp_margin=b.get("iocp_margin", 0.0),  # absent: the paper's penalty on g_B
+        idle_continues=b.get("idle_continues", False),  # absent: IDLE keeps the lane
         trig=b.get("trig", "xla"),
     )
 

@@ -22,6 +22,7 @@ __all__ = [
     "local_settings",
     "planner_identity",
     "resolve_acc",
+    "resolve_options",
     "resolve_recklessness",
     "scenario_identity",
 ]
@@ -42,6 +43,25 @@ def resolve_acc(condition: Condition) -> tuple[float, bool]:
     from mpcbuilder.driving.envs.highway_setup import acc_leader
 
     return acc_leader(condition.literal, condition.leader_decel, condition.engage_at_safe_distance)
+
+
+def resolve_options(condition: Condition) -> tuple[float, bool, bool]:
+    """The iOCP margin, the turned bodies and IDLE continuing a lane change under
+    ``condition``: its own values, or the builder's defaults (for its ``literal`` setting)
+    where it leaves them None."""
+    from mpcbuilder.driving.envs.highway_setup import (
+        HIGHWAY_IDLE_CONTINUES,
+        iocp_margin_for,
+        turned_bodies_for,
+    )
+
+    literal = condition.literal
+    idle = condition.idle_continues
+    return (
+        iocp_margin_for(literal, condition.iocp_margin),
+        turned_bodies_for(literal, condition.turned_bodies),
+        HIGHWAY_IDLE_CONTINUES if idle is None else bool(idle),
+    )
 
 
 def planner_identity(choice: PlannerChoice, condition: Condition, method: str) -> dict[str, Any]:
@@ -88,6 +108,7 @@ def builder_identity(
     if method == "pid":
         return None
     literal = condition.literal
+    margin, turned, idle = resolve_options(condition)
     out: dict[str, Any] = {
         "use_switcher": method == "mpcbuilder",
         "num_samples": int(num_samples),
@@ -104,10 +125,10 @@ def builder_identity(
             out["abort_solves_keep"] = True
         if condition.abort_only_for_target_lane:
             out["abort_only_for_target_lane"] = True
-        if condition.iocp_margin:
-            out["iocp_margin"] = float(condition.iocp_margin)
-        if condition.idle_continues:
-            out["idle_continues"] = True
+        if margin:  # only when set, like the options below
+            out["iocp_margin"] = margin
+    if idle:  # both methods request their tasks through the builder's rules
+        out["idle_continues"] = True
     # Only when set: the keys of the rows run before these options stay as they were (an
     # absent leader_decel is the paper's constant-speed leader).
     leader_decel, engage = resolve_acc(condition)
@@ -119,7 +140,7 @@ def builder_identity(
         out["predict_leader_braking"] = True
     if condition.min_ess:
         out["min_ess"] = float(condition.min_ess)
-    if condition.turned_bodies:
+    if turned:
         out["turned_bodies"] = True
     if condition.task_lane_leader:
         out["task_lane_leader"] = True

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from benchmarks.experiment.conditions import MAIN, METHOD_NAMES, METHODS, Condition
-from benchmarks.experiment.identity import resolve_acc
+from benchmarks.experiment.identity import resolve_acc, resolve_options
 from benchmarks.experiment.markdown import mean_ci, row
 from benchmarks.experiment.stats import bootstrap_ci, wilson
 
@@ -29,10 +29,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         "min_ess",
         "abort_solves_keep",
         "abort_only_for_target_lane",
-        "iocp_margin",
-        "turned_bodies",
         "task_lane_leader",
-        "idle_continues",
     )
     return [
         c
@@ -40,6 +37,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
         if (
             c.literal in (MAIN.literal, ("braking_leader",)) and resolve_acc(c) != resolve_acc(MAIN)
         )
+        or (c.literal == MAIN.literal and resolve_options(c) != resolve_options(MAIN))
         or any(getattr(c, f) != getattr(MAIN, f) for f in fields)
     ]
 

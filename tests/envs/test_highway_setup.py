@@ -15,7 +15,7 @@ from mpcbuilder.driving.envs.highway_setup import (
 
 
 def forms(builder):
-    """What each of the six Table I departures is set to in ``builder``."""
+    """What each of the eight departures from the paper is set to in ``builder``."""
     pen = builder.solver.params.penalty
     acc = builder.assigner.adaptive_cruise
     return {
@@ -25,7 +25,15 @@ def forms(builder):
         "time_gap": (float(acc.d_acc), float(acc.time_gap)),
         "euclidean": builder.assigner.vehicles.shape,
         "braking_leader": (float(acc.leader_decel), builder.assigner.engage_at_safe_distance),
+        "turned_bodies": builder.assigner.vehicles.heading,
+        "iocp_margin": _margin(builder),
     }
+
+
+def _margin(builder) -> float:
+    # the switcher's weights are (rho_g, rho_h), with the margin beside them only if set
+    w = builder.switcher.weights
+    return float(w["margin"]) if isinstance(w, dict) else 0.0
 
 
 TUNED = {
@@ -35,6 +43,8 @@ TUNED = {
     "time_gap": (10.0, 1.0),
     "euclidean": "ellipse",
     "braking_leader": (4.0, True),
+    "turned_bodies": "theta",
+    "iocp_margin": 1.0,
 }
 LITERAL = {
     "indicator": "primitive",
@@ -43,10 +53,12 @@ LITERAL = {
     "time_gap": (20.0, 0.0),
     "euclidean": "euclidean",
     "braking_leader": (0.0, False),
+    "turned_bodies": None,
+    "iocp_margin": 0.0,
 }
 
 
-def test_tuned_and_literal_are_the_six_forms_each_way():
+def test_tuned_and_literal_are_the_eight_forms_each_way():
     assert forms(highway_builder(num_samples=8)) == TUNED
     assert forms(highway_builder(num_samples=8, literal=True)) == LITERAL
     assert set(TUNED) == set(LITERAL_PARTS)
@@ -57,6 +69,11 @@ def test_explicit_acc_settings_win_over_the_literal_default():
     assert forms(b)["braking_leader"] == (2.0, True)
     b = highway_builder(num_samples=8, leader_decel=0.0, engage_at_safe_distance=False)
     assert forms(b)["braking_leader"] == (0.0, False)
+    b = highway_builder(num_samples=8, literal=True, turned_bodies=True, iocp_margin=0.5)
+    assert (forms(b)["turned_bodies"], forms(b)["iocp_margin"]) == ("theta", 0.5)
+    b = highway_builder(num_samples=8, turned_bodies=False, iocp_margin=0.0)
+    assert (forms(b)["turned_bodies"], forms(b)["iocp_margin"]) == (None, 0.0)
+    assert b.switcher.weights.shape == (2,)  # 0: Algorithm 1's (rho_g, rho_h), no margin leaf
 
 
 @pytest.mark.parametrize("part", LITERAL_PARTS)

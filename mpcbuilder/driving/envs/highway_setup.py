@@ -2,7 +2,7 @@
 
 Everything here is built from the public pieces (primitives, :class:`Penalty`,
 :class:`HighwayAssigner`, :class:`Composer`); nothing is reachable only from here. The
-tuned configuration departs from Table I's literal forms in six places
+tuned configuration departs from the paper's literal forms in eight places
 (:data:`LITERAL_PARTS`), each revertible alone for ablations (``literal=("shaping",)``)
 and measured in ``docs/results/`` (first found in ``../shared/notes/closed_loop_findings.md``):
 
@@ -20,7 +20,16 @@ and measured in ``docs/results/`` (first found in ``../shared/notes/closed_loop_
   the ACC's safety distance allows for a leader braking as hard as the ego is assumed to,
   and the ACC takes over as soon as that distance reaches the leader (Table I: a leader at
   constant speed, engaged within ``2 d_ref``). The rear-end collisions found at scale were
-  behind leaders braking hard (``docs/at_scale.md``).
+  behind leaders braking hard (``docs/at_scale.md``);
+* ``SurroundingVehicles(heading="theta")``: the keep-out region grows with the bounding
+  boxes of the turned bodies (Table I: centre to centre, blind to heading), against the
+  near misses of an ego turned back across a line (``docs/at_scale.md``);
+* ``MPCBuilder(iocp_margin=1)``: the iOCP aims 1 m inside the target's feasible set
+  (Algorithm 1: a penalty on ``g_B`` itself), against the rejections of gaps it opened too
+  slowly (``docs/design/iocp.md``).
+
+Beyond the paper, and not a Table I form (so not a literal part): the planner's IDLE
+during a lane change continues it (:data:`HIGHWAY_IDLE_CONTINUES`).
 """
 
 from __future__ import annotations
@@ -44,6 +53,15 @@ HIGHWAY_SPEED = 30.0
 #: The highway loop's iOCP step limit (5 s at 20 Hz; the paper's n_max is 50): 7 of the 9
 #: switches rejected at 50 were gaps the iOCP was still opening (``docs/design/iocp.md``).
 HIGHWAY_N_MAX = 100
+#: How far inside the target's feasible set the highway loop's iOCP aims [m] (Algorithm 1:
+#: 0): at 300 seeds, with turned bodies, assisted / rejected 128 / 66 against 102 / 87
+#: (``docs/design/iocp.md``).
+HIGHWAY_IOCP_MARGIN = 1.0
+#: Whether IDLE while a lane change is in progress continues it in the highway loop
+#: (``MPCBuilder``'s default: False, it becomes "keep the target lane", which drops the
+#: lane change's gap constraints and abort test): with turned bodies and the margin, at
+#: 300 seeds 2 / 792 unsafe lane changes against 4 / 809 (``docs/at_scale.md``).
+HIGHWAY_IDLE_CONTINUES = True
 
 
 #: Table I's forms the tuned configuration departs from, each revertible alone:
@@ -53,8 +71,19 @@ HIGHWAY_N_MAX = 100
 #: instead of ``10 m + 1 s * v``), ``euclidean`` (the surrounding vehicles' Euclidean
 #: distance instead of the keep-out ellipse), ``braking_leader`` (the ACC's leader at
 #: constant speed and the ACC engaged within ``2 d_ref``, instead of a leader that may
-#: brake at :data:`LEADER_DECEL` and an ACC engaged at its safety distance).
-LITERAL_PARTS = ("indicator", "shaping", "closing_speed", "time_gap", "euclidean", "braking_leader")
+#: brake at :data:`LEADER_DECEL` and an ACC engaged at its safety distance),
+#: ``turned_bodies`` (the keep-out region blind to the bodies' headings), ``iocp_margin``
+#: (Algorithm 1's iOCP penalty on ``g_B`` instead of ``g_B +`` :data:`HIGHWAY_IOCP_MARGIN`).
+LITERAL_PARTS = (
+    "indicator",
+    "shaping",
+    "closing_speed",
+    "time_gap",
+    "euclidean",
+    "braking_leader",
+    "turned_bodies",
+    "iocp_margin",
+)
 #: The leader's braking the tuned ACC's safety distance allows for [m/s^2]: the ego's own
 #: assumed braking (``AdaptiveCruise.brake_decel``).
 LEADER_DECEL = 4.0
@@ -91,6 +120,22 @@ def acc_leader(
     return float(leader_decel), bool(engage_at_safe_distance)
 
 
+def turned_bodies_for(literal: bool | Collection[str], turned_bodies: bool | None = None) -> bool:
+    """Whether the keep-out region turns the bodies: ``turned_bodies``, or where None, the
+    tuned True unless ``literal`` takes the ``turned_bodies`` part literally."""
+    if turned_bodies is None:
+        return "turned_bodies" not in literal_parts(literal)
+    return bool(turned_bodies)
+
+
+def iocp_margin_for(literal: bool | Collection[str], iocp_margin: float | None = None) -> float:
+    """The iOCP's margin [m]: ``iocp_margin``, or where None, :data:`HIGHWAY_IOCP_MARGIN`
+    unless ``literal`` takes the ``iocp_margin`` part literally (0: Algorithm 1's)."""
+    if iocp_margin is None:
+        return 0.0 if "iocp_margin" in literal_parts(literal) else HIGHWAY_IOCP_MARGIN
+    return float(iocp_margin)
+
+
 def highway_assigner(
     literal: bool | Collection[str] = False,
     n_slots: int = 6,
@@ -100,7 +145,7 @@ def highway_assigner(
     leader_decel: float | None = None,
     engage_at_safe_distance: bool | None = None,
     predict_leader_braking: bool = False,
-    turned_bodies: bool = False,
+    turned_bodies: bool | None = None,
     task_lane_leader: bool = False,
 ) -> HighwayAssigner:
     """The Section V-A assigner with the highway loop's primitive settings.
@@ -122,7 +167,8 @@ def highway_assigner(
         braking (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
       turned_bodies: the surrounding vehicles' keep-out region accounts for the bodies'
         headings (:class:`~mpcbuilder.primitives.SurroundingVehicles` with ``heading``;
-        False: centre to centre, blind to heading).
+        False: centre to centre, blind to heading). None: True, or False when
+        ``turned_bodies`` is taken literally.
       task_lane_leader: a keep-lane task's ACC follows the kept lane's leader when it is
         nearer than the ego lane's (:class:`~mpcbuilder.driving.HighwayAssigner`).
     """
@@ -142,7 +188,7 @@ def highway_assigner(
         vehicles=SurroundingVehicles(
             n_slots=n_slots,
             shape="euclidean" if "euclidean" in parts else "ellipse",
-            heading="theta" if turned_bodies else None,
+            heading="theta" if turned_bodies_for(literal, turned_bodies) else None,
         ),
         engage_at_safe_distance=engage_at_safe_distance,
         predict_leader_braking=predict_leader_braking,
@@ -165,7 +211,7 @@ def highway_builder(
     lesser_evil: bool = True,
     abort_solves_keep: bool = False,
     abort_only_for_target_lane: bool = False,
-    idle_continues: bool = False,
+    idle_continues: bool | None = None,
     n_slots: int = 6,
     min_ess: float = 0.0,
     trig: str = "xla",
@@ -184,8 +230,11 @@ def highway_builder(
       n_max: iOCP step limit (0: reject at once, the no-iOCP ablation); default
         :data:`HIGHWAY_N_MAX`, twice the paper's 50.
       rho: iOCP penalty coefficients.
-      rho_growth, include_target_cost, iocp_margin, iocp_guard: the iOCP's options (see
+      rho_growth, include_target_cost, iocp_guard: the iOCP's options (see
         :class:`MPCBuilder`).
+      iocp_margin: how far inside the target's feasible set the iOCP aims [m] (see
+        :class:`MPCBuilder`; 0: Algorithm 1's penalty on ``g_B``). None:
+        :data:`HIGHWAY_IOCP_MARGIN`, or 0 when ``iocp_margin`` is taken literally.
       lesser_evil: the switcher's lesser-evil rule, on by default here (a departure from
         Algorithm 2, see :class:`MPCBuilder`): without it, a lane change out of a lane
         whose leader is too close is refused for the very constraint it would escape,
@@ -197,7 +246,7 @@ def highway_builder(
         constraints is not aborted (see :class:`MPCBuilder`).
       idle_continues: IDLE while a lane change is in progress continues it, with its gap
         constraints and abort test (see :class:`MPCBuilder`); False: it becomes "keep the
-        target lane".
+        target lane". None: :data:`HIGHWAY_IDLE_CONTINUES`.
       n_slots: surrounding-vehicle slots.
       min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
         see :class:`~mpcbuilder.solvers.MPPI`).
@@ -207,6 +256,7 @@ def highway_builder(
       **assigner_options: passed to :func:`highway_assigner` (``v_ref``, ``d_acc``, ...).
     """
     parts = literal_parts(literal)
+    margin = iocp_margin_for(literal, iocp_margin)
     penalty = Penalty(
         quadratic=0.0 if "shaping" in parts else shaping,
         count="primitive" if "indicator" in parts else "each",
@@ -227,11 +277,11 @@ def highway_builder(
         rho=rho,
         rho_growth=rho_growth,
         include_target_cost=include_target_cost,
-        iocp_margin=iocp_margin,
+        iocp_margin=margin or None,  # 0: no margin leaf, the paper's iOCP exactly
         iocp_guard=iocp_guard,
         lesser_evil=lesser_evil,
         abort_solves_keep=abort_solves_keep,
         abort_only_for_target_lane=abort_only_for_target_lane,
-        idle_continues=idle_continues,
+        idle_continues=HIGHWAY_IDLE_CONTINUES if idle_continues is None else idle_continues,
         use_switcher=use_switcher,
     )

@@ -172,31 +172,37 @@ def idle_in_lane_change(log: EpisodeLog, lane_centers: np.ndarray) -> dict[str, 
     """IDLE decisions made while a lane change was in progress, and what followed.
 
     The builder resolves such an IDLE as "keep the target lane", which drops LaneChange's
-    gap constraints and the abort path for the rest of the manoeuvre. For each one, the
-    rest of the manoeuvre runs from the decision to the first step settled in its target
-    lane (:attr:`DecisionRecord.relative_to`), or to the episode's end if the ego never
-    settles there.
+    gap constraints and the abort path for the rest of the manoeuvre, or with
+    ``MPCBuilder(idle_continues=True)`` continues the lane change with both. For each one,
+    the rest of the manoeuvre runs from the decision to the first state settled in its
+    target lane (:attr:`DecisionRecord.relative_to`), or to the first state reached under
+    a task for another lane (the lane change aborted, or reversed by the planner), or to
+    the episode's end if neither happens.
 
     Returns:
       idle_in_lane_change: how many.
       idle_in_lane_change_unsafe: how many were followed, within the manoeuvre, by a
-        target-lane bumper gap below 5 m, or by a collision or off-road before settling.
+        target-lane bumper gap below 5 m, or by a collision or off-road that ended it.
       idle_in_lane_change_min_gap_m: the smallest target-lane bumper gap over those
         manoeuvre remainders (``inf`` when there were none).
     """
     arr = log.arrays()
-    y, gaps = arr["ego"][:, 1], arr["gaps"]
+    y, gaps, task_lane = arr["ego"][:, 1], arr["gaps"], arr["task_lane"]
     centers = np.asarray(lane_centers, float)
     unsafe, min_gap = 0, math.inf
     idle = [d for d in log.decisions if d.idle_in_lane_change and d.relative_to is not None]
     for d in idle:
         lane, k = d.relative_to, d.step
         there = np.flatnonzero(np.abs(y[k:] - centers[lane]) <= SETTLED)
-        settles = there.size > 0
-        end = k + int(there[0]) if settles else len(y) - 1
+        # task_lane[j] is the task after step j's decision, so the state j reached under the
+        # manoeuvre is its last when step j's task is for another lane
+        left = k + 1 + np.flatnonzero(task_lane[k + 1 :] != lane)
+        ends = [k + int(there[0])] if there.size else []
+        ends += [int(left[0])] if left.size else []
+        end = min(ends) if ends else len(y) - 1
         gap = float(np.min(gaps[k : end + 1, lane, :]))
         min_gap = min(min_gap, gap)
-        ended_badly = not settles and (log.crashed or log.offroad)
+        ended_badly = not ends and (log.crashed or log.offroad)
         unsafe += bool(gap < SAFE_LANE_CHANGE_GAP or ended_badly)
     return {
         "idle_in_lane_change": len(idle),
