@@ -51,6 +51,10 @@ class LoopConfig:
         planner may give and passes the verdicts to ``planner.plan(obs, feedback,
         menu=...)`` (beyond the paper, opt-in; ``"mpcbuilder"`` only; the planner must
         take ``menu``).
+      noise_key: the MPC builder's MPPI noise key (None: the episode's seed, 0 without
+        one). An episode's outcome may hang on MPPI's draw where no sample is feasible;
+        other keys drive the same scene with other noise streams
+        (``benchmarks/noise_streams.py``).
     """
 
     method: str = "mpcbuilder"
@@ -59,6 +63,7 @@ class LoopConfig:
     max_steps: int | None = None
     image_for_planner: bool = False
     feasibility_menu: bool = False
+    noise_key: int | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -186,7 +191,8 @@ def run_episode(
     planner.reset(seed)
     log = EpisodeLog(seed=adapter.seed, method=cfg.method, dt=adapter.dt)
     if builder is not None:
-        builder.reset(obs, key=0 if seed is None else int(seed))
+        key = cfg.noise_key if cfg.noise_key is not None else seed
+        builder.reset(obs, key=0 if key is None else int(key))
     n_steps = adapter.n_steps if cfg.max_steps is None else min(cfg.max_steps, adapter.n_steps)
     plan_every = max(1, round(cfg.pid_plan_period / adapter.dt))
     since_plan = None  # control steps since the last plan that were not iOCP steps

@@ -1,0 +1,113 @@
+"""One highway-env scene driven with several MPPI noise streams, per builder setting.
+
+    python -m benchmarks.noise_streams --seed 3 --steps 150 --streams 5
+    python -m benchmarks.noise_streams --seed 105 --planner offline --setting default
+
+Where no sample of MPPI is feasible (an iOCP boxed in behind a leader braking hard), the
+way out is MPPI's draw, and one noise stream says little about a setting. This drives the
+same scene (highway-env's seed) with the noise keys ``seed + 1000 n`` for ``n`` in
+``0 .. streams - 1`` (stream 0 is the experiment's and the tests' key,
+``LoopConfig.noise_key``) and prints, per setting and stream, whether the ego collided and
+at which step, its closest approach to its own lane's leader and the closest clearance
+between bodies (:func:`~mpcbuilder.driving.envs.metrics.summarize`).
+
+Settings (``--setting``, any of): ``default`` (the highway builder's), ``previous`` (before
+turned bodies, the iOCP margin and IDLE continuing a lane change), ``turned`` (turned
+bodies without the margin), ``margin`` (the margin without turned bodies). The planner is
+``idle`` (IDLE at every plan: the ego must stay in its lane) or ``offline`` (the
+experiment's, at the safety instruction's recklessness).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import Any
+
+#: The builder options of each setting (``highway_builder``'s keywords).
+SETTINGS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "previous": {"turned_bodies": False, "iocp_margin": 0.0, "idle_continues": False},
+    "turned": {"iocp_margin": 0.0},
+    "margin": {"turned_bodies": False},
+}
+#: How far apart the streams' keys are (stream n of seed s: ``s + KEY_STRIDE * n``).
+KEY_STRIDE = 1000
+
+
+class IdlePlanner:
+    """IDLE at every plan."""
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def plan(self, observation: Any, feedback: Any) -> Any:
+        from mpcbuilder.driving import Command
+        from planner.base import Decision
+
+        return Decision(Command.IDLE, rationale="always IDLE")
+
+
+def drive(
+    seed: int, setting: str, stream: int, steps: int, planner: str, num_samples: int
+) -> dict[str, Any]:
+    """One episode of ``setting`` on ``seed``'s scene with noise stream ``stream``."""
+    from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
+    from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
+    from mpcbuilder.driving.envs.metrics import summarize
+    from planner.hurried import HurriedDriverPlanner
+
+    if setting not in SETTINGS:
+        raise ValueError(f"setting must be one of {tuple(SETTINGS)}, got {setting!r}")
+    builder = highway_builder(num_samples=num_samples, **SETTINGS[setting])
+    plan = IdlePlanner() if planner == "idle" else HurriedDriverPlanner(True)
+    adapter = HighwayAdapter(HighwayConfig())
+    try:
+        cfg = LoopConfig(max_steps=steps, noise_key=seed + KEY_STRIDE * stream)
+        log = run_episode(adapter, plan, builder, cfg, seed=seed)
+        lanes = adapter.observe(image=False).lane_centers
+    finally:
+        adapter.close()
+    m = summarize(log, lanes, steps)
+    return {
+        "setting": setting,
+        "stream": stream,
+        "steps": m["steps"],
+        "collision": m["collision"],
+        "min_front_gap_m": m["min_front_gap_m"],
+        "min_clearance_m": m["min_clearance_m"],
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seed", type=int, default=3, help="highway-env's scene (default 3)")
+    p.add_argument("--steps", type=int, default=150, help="control steps (default 150)")
+    p.add_argument("--streams", type=int, default=5, help="noise streams (default 5)")
+    p.add_argument(
+        "--setting", nargs="+", default=list(SETTINGS), choices=list(SETTINGS), metavar="S"
+    )
+    p.add_argument("--planner", default="idle", choices=("idle", "offline"))
+    p.add_argument("--num-samples", type=int, default=1024, help="MPPI's K (default 1024)")
+    args = p.parse_args(argv)
+    if args.streams < 1 or args.steps < 1:
+        p.error("--streams and --steps must be at least 1")
+    rows = []
+    for setting in args.setting:
+        for n in range(args.streams):
+            r = drive(args.seed, setting, n, args.steps, args.planner, args.num_samples)
+            rows.append(r)
+            end = f"collided at step {r['steps']}" if r["collision"] else "no collision"
+            print(
+                f"{setting:>8} stream {n}: {end:<22} leader {r['min_front_gap_m']:6.2f} m"
+                f"  clearance {r['min_clearance_m']:6.3f} m",
+                flush=True,
+            )
+        hits = sum(r["collision"] for r in rows if r["setting"] == setting)
+        print(f"{setting:>8}: {hits} of {args.streams} streams collide", flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
