@@ -58,7 +58,8 @@ nav:
   - Measurements:
       - Benchmarks: benchmarks.md
       - The paper's experiment: experiment.md
-      - "The experiment's report (commit cf6f73a)": results/paper_table.md
+      - "The experiment's report (commit 6541000)": results/paper_table.md
+      - "The report before turned bodies, the margin and IDLE (commit cf6f73a)": results/paper_table_cf6f73a.md
       - "The earlier report (780 episodes, commit 7ec211c)": results/paper_table_7ec211c.md
       - The safety claim at scale: at_scale.md
       - "The at-scale report (896 seeds)": results/scale_896.md
