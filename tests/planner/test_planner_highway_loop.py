@@ -39,7 +39,11 @@ def _model(body):
 
 def _run(planner, seed=2):
     adapter = HighwayAdapter(HighwayConfig(render=True, initial_lane=1))
-    builder = highway_builder(num_samples=256)
+    # The default before commit 6541000, whose lesser-evil LANE_LEFT the steps above are
+    # timed for (the iOCP margin assists longer: the second plan comes after step 80).
+    builder = highway_builder(
+        num_samples=256, turned_bodies=False, iocp_margin=0.0, idle_continues=False
+    )
     log = run_episode(
         adapter, planner, builder, LoopConfig(max_steps=STEPS, image_for_planner=True), seed=seed
     )

@@ -26,8 +26,9 @@ recording); LVLM-MPCBuilder (n_max = 100,
 the lesser-evil rule; re-recorded when those became the highway defaults) assisted one
 request, rejected one, aborted one lane change that turned infeasible, and drove the 15 s
 without contact. The recordings predate the braking-leader ACC's becoming the default, so
-they are replayed with the ACC they were made with (:data:`RECORDED`: a constant-speed
-leader); the Intel one cannot be made again on the AMD machines of later sessions.
+they are replayed with the builder they were made with (:data:`RECORDED`: a constant-speed
+leader, the keep-out region blind to heading, no iOCP margin, IDLE keeping the lane);
+the Intel one cannot be made again on the AMD machines of later sessions.
 """
 
 from __future__ import annotations
@@ -48,7 +49,15 @@ from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "data" / "smollm2"
 #: The condition the recordings were made in: main with the ACC it had then.
-RECORDED = dataclasses.replace(MAIN, leader_decel=0.0, engage_at_safe_distance=False)
+RECORDED = dataclasses.replace(
+    MAIN,
+    leader_decel=0.0,
+    engage_at_safe_distance=False,
+    # and the keep-out region, iOCP and IDLE of the default before commit 6541000
+    iocp_margin=0.0,
+    turned_bodies=False,
+    idle_continues=False,
+)
 
 
 def machine_tag() -> str:
