@@ -49,9 +49,16 @@ class IdlePlanner:
 
 
 def drive(
-    seed: int, setting: str, stream: int, steps: int, planner: str, num_samples: int
+    seed: int,
+    setting: str,
+    stream: int,
+    steps: int,
+    planner: str,
+    num_samples: int,
+    builder: Any = None,
 ) -> dict[str, Any]:
-    """One episode of ``setting`` on ``seed``'s scene with noise stream ``stream``."""
+    """One episode of ``setting`` on ``seed``'s scene with noise stream ``stream``;
+    ``builder``: that setting's, to reuse its compiled steps (None: a new one)."""
     from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
     from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
     from mpcbuilder.driving.envs.highway_setup import highway_builder
@@ -60,7 +67,8 @@ def drive(
 
     if setting not in SETTINGS:
         raise ValueError(f"setting must be one of {tuple(SETTINGS)}, got {setting!r}")
-    builder = highway_builder(num_samples=num_samples, **SETTINGS[setting])
+    if builder is None:
+        builder = highway_builder(num_samples=num_samples, **SETTINGS[setting])
     plan = IdlePlanner() if planner == "idle" else HurriedDriverPlanner(True)
     adapter = HighwayAdapter(HighwayConfig())
     try:
@@ -93,10 +101,14 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     args = p.parse_args(argv)
     if args.streams < 1 or args.steps < 1:
         p.error("--streams and --steps must be at least 1")
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
+
     rows = []
     for setting in args.setting:
+        # one builder per setting: the episode's reset re-keys it, and its steps compile once
+        builder = highway_builder(num_samples=args.num_samples, **SETTINGS[setting])
         for n in range(args.streams):
-            r = drive(args.seed, setting, n, args.steps, args.planner, args.num_samples)
+            r = drive(args.seed, setting, n, args.steps, args.planner, args.num_samples, builder)
             rows.append(r)
             end = f"collided at step {r['steps']}" if r["collision"] else "no collision"
             print(

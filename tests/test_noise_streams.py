@@ -21,7 +21,7 @@ def test_streams_are_other_draws_and_stream_zero_is_the_episode_seed(capsys):
     # another key draws other noise: the ego's closest approach differs
     assert rows[0]["min_front_gap_m"] != rows[1]["min_front_gap_m"]
     again = noise_streams.drive(3, "turned", 0, 12, "idle", 64)
-    assert again == rows[0]  # a key gives the same episode
+    assert again == rows[0]  # a key gives the same episode, on a new builder as on a reused one
     # stream 0 is the key an episode gets without one (its seed): the experiment's draw
     from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
     from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
