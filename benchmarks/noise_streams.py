@@ -2,6 +2,7 @@
 
     python -m benchmarks.noise_streams --seed 3 --steps 150 --streams 5
     python -m benchmarks.noise_streams --seed 105 --planner offline --setting default
+    python -m benchmarks.noise_streams --seed 118 --steps 60 --planner offline --method direct
 
 Where no sample of MPPI is feasible (an iOCP boxed in behind a leader braking hard), the
 way out is MPPI's draw, and one noise stream says little about a setting. This drives the
@@ -13,9 +14,13 @@ between bodies (:func:`~mpcbuilder.driving.envs.metrics.summarize`).
 
 Settings (``--setting``, any of): ``default`` (the highway builder's), ``previous`` (before
 turned bodies, the iOCP margin and IDLE continuing a lane change), ``turned`` (turned
-bodies without the margin), ``margin`` (the margin without turned bodies). The planner is
-``idle`` (IDLE at every plan: the ego must stay in its lane) or ``offline`` (the
-experiment's, at the safety instruction's recklessness).
+bodies without the margin), ``margin`` (the margin without turned bodies), ``ess`` (the
+default with MPPI's effective-sample-size floor at 1 % of K, ``MPPI(min_ess=0.01)``: where
+no sample is feasible, the weights otherwise sit on one sample, whose noise is then the
+input applied). The planner is ``idle`` (IDLE at every plan: the ego must stay in its
+lane) or ``offline`` (the experiment's, at the safety instruction's recklessness). The
+method is LVLM-MPCBuilder (``mpcbuilder``, the default) or LVLM2MPC (``direct``: the
+setting's builder without the switcher), so the two can be compared stream by stream.
 """
 
 from __future__ import annotations
@@ -30,22 +35,20 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "previous": {"turned_bodies": False, "iocp_margin": 0.0, "idle_continues": False},
     "turned": {"iocp_margin": 0.0},
     "margin": {"turned_bodies": False},
+    "ess": {"min_ess": 0.01},
 }
+#: The MPC methods: the switcher (LVLM-MPCBuilder) or the direct solve (LVLM2MPC).
+METHODS = ("mpcbuilder", "direct")
 #: How far apart the streams' keys are (stream n of seed s: ``s + KEY_STRIDE * n``).
 KEY_STRIDE = 1000
 
 
-class IdlePlanner:
-    """IDLE at every plan."""
+def make_builder(setting: str, method: str, num_samples: int) -> Any:
+    """The highway builder of ``setting`` for ``method`` (``direct``: no switcher)."""
+    from mpcbuilder.driving.envs.highway_setup import highway_builder
 
-    def reset(self, seed: int | None = None) -> None:
-        pass
-
-    def plan(self, observation: Any, feedback: Any) -> Any:
-        from mpcbuilder.driving import Command
-        from planner.base import Decision
-
-        return Decision(Command.IDLE, rationale="always IDLE")
+    switcher = method == "mpcbuilder"
+    return highway_builder(num_samples=num_samples, use_switcher=switcher, **SETTINGS[setting])
 
 
 def drive(
@@ -56,29 +59,35 @@ def drive(
     planner: str,
     num_samples: int,
     builder: Any = None,
+    method: str = "mpcbuilder",
 ) -> dict[str, Any]:
     """One episode of ``setting`` on ``seed``'s scene with noise stream ``stream``;
-    ``builder``: that setting's, to reuse its compiled steps (None: a new one)."""
+    ``builder``: that setting's for ``method``, to reuse its compiled steps (None: a new
+    one)."""
+    from mpcbuilder.driving import Command
     from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig
     from mpcbuilder.driving.envs.episode import LoopConfig, run_episode
-    from mpcbuilder.driving.envs.highway_setup import highway_builder
     from mpcbuilder.driving.envs.metrics import summarize
+    from planner.base import FixedPlanner
     from planner.hurried import HurriedDriverPlanner
 
     if setting not in SETTINGS:
         raise ValueError(f"setting must be one of {tuple(SETTINGS)}, got {setting!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if builder is None:
-        builder = highway_builder(num_samples=num_samples, **SETTINGS[setting])
-    plan = IdlePlanner() if planner == "idle" else HurriedDriverPlanner(True)
+        builder = make_builder(setting, method, num_samples)
+    plan = FixedPlanner(Command.IDLE) if planner == "idle" else HurriedDriverPlanner(True)
     adapter = HighwayAdapter(HighwayConfig())
     try:
-        cfg = LoopConfig(max_steps=steps, noise_key=seed + KEY_STRIDE * stream)
+        cfg = LoopConfig(method=method, max_steps=steps, noise_key=seed + KEY_STRIDE * stream)
         log = run_episode(adapter, plan, builder, cfg, seed=seed)
         lanes = adapter.observe(image=False).lane_centers
     finally:
         adapter.close()
     m = summarize(log, lanes, steps)
     return {
+        "method": method,
         "setting": setting,
         "stream": stream,
         "steps": m["steps"],
@@ -97,18 +106,20 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         "--setting", nargs="+", default=list(SETTINGS), choices=list(SETTINGS), metavar="S"
     )
     p.add_argument("--planner", default="idle", choices=("idle", "offline"))
+    p.add_argument("--method", default="mpcbuilder", choices=METHODS)
     p.add_argument("--num-samples", type=int, default=1024, help="MPPI's K (default 1024)")
     args = p.parse_args(argv)
     if args.streams < 1 or args.steps < 1:
         p.error("--streams and --steps must be at least 1")
-    from mpcbuilder.driving.envs.highway_setup import highway_builder
-
     rows = []
     for setting in args.setting:
         # one builder per setting: the episode's reset re-keys it, and its steps compile once
-        builder = highway_builder(num_samples=args.num_samples, **SETTINGS[setting])
+        builder = make_builder(setting, args.method, args.num_samples)
         for n in range(args.streams):
-            r = drive(args.seed, setting, n, args.steps, args.planner, args.num_samples, builder)
+            r = drive(
+                args.seed, setting, n, args.steps, args.planner, args.num_samples, builder,
+                args.method,
+            )  # fmt: skip
             rows.append(r)
             end = f"collided at step {r['steps']}" if r["collision"] else "no collision"
             print(

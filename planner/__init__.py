@@ -9,7 +9,7 @@ Importing this package does not need httpx; sending a request does (the ``llm`` 
 
 from planner.accounting import EpisodeStats
 from planner.asynchronous import AsyncPlanner
-from planner.base import Decision, Planner
+from planner.base import Decision, FixedPlanner, Planner
 from planner.client import (
     Attempt,
     ChatBackend,
@@ -36,6 +36,7 @@ __all__ = [
     "ChatResult",
     "Decision",
     "EpisodeStats",
+    "FixedPlanner",
     "LVLMPlanner",
     "MemoryEntry",
     "Planner",

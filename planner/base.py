@@ -44,3 +44,25 @@ class Planner(Protocol):
 
     def plan(self, observation: Observation, feedback: Feedback | None) -> Decision:
         """Decide the next task command."""
+
+
+class FixedPlanner:
+    """The same command at every plan: a planner whose decisions are known in advance
+    (``FixedPlanner(Command.IDLE)`` drives a scene where the ego must keep its lane).
+
+    Args:
+      command: the command to return.
+      rationale: the text every :class:`Decision` carries.
+    """
+
+    def __init__(self, command: Command, rationale: str = "fixed command"):
+        if not isinstance(command, Command):
+            raise TypeError(f"command must be a Command, got {command!r}")
+        self.command = command
+        self.rationale = rationale
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset: the answer does not depend on the episode."""
+
+    def plan(self, observation: Observation, feedback: Feedback | None) -> Decision:
+        return Decision(self.command, rationale=self.rationale)

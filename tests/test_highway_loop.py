@@ -18,22 +18,9 @@ from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
 from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E402
 from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
 from mpcbuilder.driving.envs.metrics import summarize  # noqa: E402
-from planner.base import Decision  # noqa: E402
+from planner.base import FixedPlanner  # noqa: E402
 
 LANES = np.array([0.0, 4.0, 8.0])
-
-
-class FixedPlanner:
-    """Always the same command (a planner stand-in with a known decision)."""
-
-    def __init__(self, command: Command):
-        self.command = command
-
-    def reset(self, seed=None):
-        pass
-
-    def plan(self, observation, feedback):
-        return Decision(self.command, rationale="test")
 
 
 @pytest.fixture(scope="module")

@@ -91,7 +91,7 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         default=None,
         metavar="PART",
         help="add one condition per Table I form reverted alone, for LVLM-MPCBuilder "
-        "(default: all five: indicator shaping closing_speed time_gap euclidean)",
+        "(default: every part of mpcbuilder.driving.envs.highway_setup.LITERAL_PARTS)",
     )
     what.add_argument(
         "--ego-seen",
