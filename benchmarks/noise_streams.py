@@ -29,10 +29,12 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
+from benchmarks.experiment.conditions import PREVIOUS_OPTIONS
+
 #: The builder options of each setting (``highway_builder``'s keywords).
 SETTINGS: dict[str, dict[str, Any]] = {
     "default": {},
-    "previous": {"turned_bodies": False, "iocp_margin": 0.0, "idle_continues": False},
+    "previous": PREVIOUS_OPTIONS,
     "turned": {"iocp_margin": 0.0},
     "margin": {"turned_bodies": False},
     "ess": {"min_ess": 0.01},

@@ -13,6 +13,7 @@ import pytest
 
 pytest.importorskip("highway_env")
 
+from benchmarks.experiment.conditions import PREVIOUS_OPTIONS  # noqa: E402
 from mpcbuilder.driving import Command, SwitchStatus
 from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
 from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E402
@@ -66,9 +67,7 @@ def test_idle_in_congestion_without_collision():
     # the ego collides on 2 of 5 with these settings (streams 1, 2; 0 passes 0.08 m from a
     # car), on 1 of 5 with turned bodies alone (stream 2) and on 2 of 5 with the default
     # (0, 1): docs/design/iocp.md. The numbers below are stream 0's with these settings.
-    builder = highway_builder(
-        num_samples=1024, turned_bodies=False, iocp_margin=0.0, idle_continues=False
-    )
+    builder = highway_builder(num_samples=1024, **PREVIOUS_OPTIONS)
     adapter = HighwayAdapter(HighwayConfig())
     log = run_episode(
         adapter, FixedPlanner(Command.IDLE), builder, LoopConfig(max_steps=150), seed=3

@@ -190,18 +190,17 @@ TARGET_LANE_ABORT = Condition(
     abort_only_for_target_lane=True,
 )
 
-#: The default until the builder took turned bodies, the iOCP margin and IDLE continuing
-#: a lane change together: the keep-out ellipse blind to heading, Algorithm 1's iOCP
-#: penalty on g_B, IDLE as "keep the target lane". Its episodes share the keys of the rows
-#: measured as ``main`` before (docs/design/iocp.md).
+#: ``highway_builder(**PREVIOUS_OPTIONS)`` (also a Condition's fields) is the builder before
+#: commit 6541000: the keep-out ellipse blind to heading, Algorithm 1's iOCP penalty on g_B,
+#: IDLE as "keep the target lane". PREVIOUS_DEFAULT shares the keys of the rows measured
+#: as ``main`` then (docs/design/iocp.md).
+PREVIOUS_OPTIONS: dict[str, Any] = dict(iocp_margin=0.0, turned_bodies=False, idle_continues=False)
 PREVIOUS_DEFAULT = Condition(
     "previous_default",
     "both MPC methods as the default was before turned bodies, the iOCP margin and IDLE "
     "continuing a lane change",
     methods=("mpcbuilder", "direct"),
-    iocp_margin=0.0,
-    turned_bodies=False,
-    idle_continues=False,
+    **PREVIOUS_OPTIONS,
 )
 
 #: The iOCP margin alone, as measured before it was part of the default: at 300 seeds

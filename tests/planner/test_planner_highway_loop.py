@@ -19,6 +19,7 @@ from png_decode import decode_png
 
 pytest.importorskip("highway_env")
 
+from benchmarks.experiment.conditions import PREVIOUS_OPTIONS  # noqa: E402
 from mpcbuilder.driving.envs import HighwayAdapter, HighwayConfig  # noqa: E402
 from mpcbuilder.driving.envs.episode import LoopConfig, run_episode  # noqa: E402
 from mpcbuilder.driving.envs.highway_setup import highway_builder  # noqa: E402
@@ -41,9 +42,7 @@ def _run(planner, seed=2):
     adapter = HighwayAdapter(HighwayConfig(render=True, initial_lane=1))
     # The default before commit 6541000, whose lesser-evil LANE_LEFT the steps above are
     # timed for (the iOCP margin assists longer: the second plan comes after step 80).
-    builder = highway_builder(
-        num_samples=256, turned_bodies=False, iocp_margin=0.0, idle_continues=False
-    )
+    builder = highway_builder(num_samples=256, **PREVIOUS_OPTIONS)
     log = run_episode(
         adapter, planner, builder, LoopConfig(max_steps=STEPS, image_for_planner=True), seed=seed
     )

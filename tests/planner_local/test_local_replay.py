@@ -43,7 +43,7 @@ pytest.importorskip("highway_env")
 
 import dataclasses  # noqa: E402
 
-from benchmarks.experiment.conditions import MAIN, episode_specs  # noqa: E402
+from benchmarks.experiment.conditions import MAIN, PREVIOUS_OPTIONS, episode_specs  # noqa: E402
 from benchmarks.experiment.planner_choice import PlannerChoice  # noqa: E402
 from benchmarks.experiment.runner import RunSettings, run_spec  # noqa: E402
 
@@ -53,10 +53,7 @@ RECORDED = dataclasses.replace(
     MAIN,
     leader_decel=0.0,
     engage_at_safe_distance=False,
-    # and the keep-out region, iOCP and IDLE of the default before commit 6541000
-    iocp_margin=0.0,
-    turned_bodies=False,
-    idle_continues=False,
+    **PREVIOUS_OPTIONS,  # and the keep-out region, iOCP and IDLE before commit 6541000
 )
 
 
