@@ -71,6 +71,7 @@ nav:
       - highway-env's traffic in JAX: design/traffic.md
       - One structure for every highway task: design/batched_builder.md
       - The closed loop in one program: design/closed_loop.md
+      - Where the test suite's time goes: design/test_suite.md
   - API reference:
       - mpcbuilder: api/mpcbuilder.md
       - mpcbuilder.primitives: api/mpcbuilder.primitives.md

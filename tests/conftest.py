@@ -243,3 +243,11 @@ def load_example():
 
 # Under CI a skip is a failure (tests/ci_policy.py).
 from ci_policy import pytest_runtest_makereport  # noqa: E402, F401
+
+# Opt-in: `python -m pytest --compile-profile PATH` (tests/compile_profile.py).
+from compile_profile import (  # noqa: E402, F401
+    pytest_addoption,
+    pytest_configure,
+    pytest_runtest_protocol,
+    pytest_terminal_summary,
+)

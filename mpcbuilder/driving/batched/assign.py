@@ -156,7 +156,7 @@ def assign(p: Perceived, task: TaskArrays, t: Templates) -> OCP:
       >>> from mpcbuilder.driving.traffic import make_road, make_scene
       >>> s = make_scene([0.0, 30.0, -10.0], [4.0, 4.0, 0.0], 0.0, [25.0, 22.0, 24.0],
       ...                [1, 1, 0])
-      >>> ocp = assign(observe(s, make_road(3)), task_arrays(Task.keep(1)), templates())
+      >>> ocp = jax.jit(assign)(observe(s, make_road(3)), task_arrays(Task.keep(1)), templates())
       >>> lat, lon = ocp.model.members[1:3]
       >>> int(lat.index), int(lon.index), float(lon.options[1].x_lead)  # LK, ACC at 30 m
       (0, 1, 30.0)

@@ -21,7 +21,7 @@ All functions are pure and take fixed shapes, so ``jax.jit`` (``partners`` stati
 
     >>> from mpcbuilder.driving.traffic.scene import make_road, make_scene
     >>> s = make_scene([0.0, 30.0], [4.0, 4.0], 0.0, [25.0, 22.0], [1, 1], timer=0.5)
-    >>> s, info = frame(s, make_road(), jnp.array([0.0, 0.0]))
+    >>> s, info = jax.jit(frame)(s, make_road(), jnp.array([0.0, 0.0]))  # one compilation
     >>> round(float(s.x[0]), 6), bool(info.crash.any())
     (1.25, False)
 """
