@@ -83,7 +83,7 @@ def pytest_terminal_summary(terminalreporter):
         return
     rows = {k: dict(v) for k, v in _profile.rows.items()}
     _profile.path.write_text(json.dumps(rows, indent=1, sort_keys=True))
-    fields = ("wall_s", "compile_s", "trace_s", "lower_s", "cache_saved_s")
+    fields = ("wall_s", *EVENTS)
     total = {f: sum(r.get(f, 0.0) for r in rows.values()) for f in fields}
     n = sum(r.get("compilations", 0) for r in rows.values())
     write = terminalreporter.write_line
