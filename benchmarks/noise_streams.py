@@ -17,7 +17,9 @@ turned bodies, the iOCP margin and IDLE continuing a lane change), ``turned`` (t
 bodies without the margin), ``margin`` (the margin without turned bodies), ``ess`` (the
 default with MPPI's effective-sample-size floor at 1 % of K, ``MPPI(min_ess=0.01)``: where
 no sample is feasible, the weights otherwise sit on one sample, whose noise is then the
-input applied). The planner is ``idle`` (IDLE at every plan: the ego must stay in its
+input applied), ``no_self`` (the default without the iOCP of a task with itself,
+``self_iocp=False``: a task being executed that turned infeasible is solved as it is).
+The planner is ``idle`` (IDLE at every plan: the ego must stay in its
 lane) or ``offline`` (the experiment's, at the safety instruction's recklessness). The
 method is LVLM-MPCBuilder (``mpcbuilder``, the default) or LVLM2MPC (``direct``: the
 setting's builder without the switcher), so the two can be compared stream by stream.
@@ -38,6 +40,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "turned": {"iocp_margin": 0.0},
     "margin": {"turned_bodies": False},
     "ess": {"min_ess": 0.01},
+    "no_self": {"self_iocp": False},
 }
 #: The MPC methods: the switcher (LVLM-MPCBuilder) or the direct solve (LVLM2MPC).
 METHODS = ("mpcbuilder", "direct")

@@ -96,6 +96,7 @@ def decide(
     pending: Any = True,
     *,
     lesser_evil: bool = False,
+    self_iocp: bool = True,
 ) -> tuple[Array, Array, Feasibility]:
     """The feasibility check of ``target`` (eq. 15) and Algorithm 2's decision (pure).
 
@@ -111,6 +112,8 @@ def decide(
     if lesser_evil:
         prev_feas = check_feasibility(prev, x0, solver_state.nominal, solver_state.u_prev)
         lesser = pending & ~prev_feas.feasible & (feas.excess <= prev_feas.excess)
+    if not self_iocp:  # with no switch pending, an infeasible O_prev is solved as itself
+        n_max = jnp.where(pending, n_max, 0)
     mode, n_next = switch(feas.feasible, n_iocp, n_max, lesser)
     return mode, n_next, feas
 
@@ -146,6 +149,7 @@ def switched_step(
     readout: Readout | None = None,
     include_target_cost: bool = False,
     lesser_evil: bool = False,
+    self_iocp: bool = True,
 ) -> SwitchedStep:
     """Feasibility check of ``target``, Algorithm 2, and the chosen solve (pure).
 
@@ -164,7 +168,7 @@ def switched_step(
       n_iocp, n_max: consecutive iOCP count and its limit.
       x0: measured state.
       pending: a switch is pending (``target`` is not ``O_prev``; traced). Only the
-        lesser-evil rule reads it.
+        lesser-evil rule and ``self_iocp=False`` read it.
       readout: maps the solved OCP's predicted states to ``path`` (for the iOCP, the
         states of its ``O_prev`` copy, :func:`prev_view`); its output must have one
         structure for all three OCPs. None: ``path`` is None.
@@ -175,9 +179,21 @@ def switched_step(
         Algorithm 2, which keeps solving the iOCP, whose cost is ``O_prev``'s, from a
         state that ``O_prev`` cannot keep safe either). With no switch pending,
         Algorithm 2 is unchanged.
+      self_iocp: True (Algorithm 2): with no switch pending, an ``O_prev`` that turned
+        infeasible is assisted by ``iOCP(O_prev, O_prev)`` for up to ``n_max`` steps.
+        False: it is solved as itself at once (mode ``PREV``), as a baseline without a
+        switcher would solve it; switches are assisted as before.
     """
     mode, n_next, feas = decide(
-        prev, target, solver_state, n_iocp, n_max, x0, pending, lesser_evil=lesser_evil
+        prev,
+        target,
+        solver_state,
+        n_iocp,
+        n_max,
+        x0,
+        pending,
+        lesser_evil=lesser_evil,
+        self_iocp=self_iocp,
     )
     # The branches rebuild their numbers from one vector: a branch's closed-over arrays
     # are operands of XLA's conditional, each materialised on its own (see _pytree.one_vector).

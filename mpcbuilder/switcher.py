@@ -103,8 +103,9 @@ def _step_cache(
     shared: bool,
     include_target_cost: bool = False,
     lesser_evil: bool = False,
+    self_iocp: bool = True,
 ) -> StructureCache:
-    key = (solve, direct, readout, include_target_cost, lesser_evil)
+    key = (solve, direct, readout, include_target_cost, lesser_evil, self_iocp)
     if shared and key in _SHARED:
         return _SHARED[key]
     if direct:
@@ -116,6 +117,7 @@ def _step_cache(
             readout=readout,
             include_target_cost=include_target_cost,
             lesser_evil=lesser_evil,
+            self_iocp=self_iocp,
         )
     cache = StructureCache(fn, maxsize=size, name="switcher_step")
     if shared:
@@ -161,6 +163,13 @@ class Switcher:
         (their constraints must share units). Algorithm 2 would keep solving the iOCP,
         whose cost is ``prev``'s, from a state that ``prev`` itself cannot keep safe.
         With no switch pending it changes nothing.
+      self_iocp: True (default, Algorithm 2): with no switch pending, a ``prev`` that
+        turned infeasible is assisted by ``iOCP(prev, prev)`` for up to ``n_max`` steps,
+        then solved as itself (``Mode.PREV``). False: it is solved as itself at once
+        (``Mode.PREV`` on every such step); the iOCP then only ever assists a switch.
+        ``iOCP(prev, prev)`` is ``prev`` with a second, quadratic penalty (weight ρ) on
+        its own constraints, on top of the one the solver already applies, so False
+        changes how hard an infeasible ``prev`` is pushed back, not what it keeps.
       readout: maps the solved OCP's predicted states to ``result.path`` (for the iOCP,
         its copy of ``O_prev``'s states, under ``O_prev``'s names); it must give one
         structure for all three OCPs. None (default): no path.
@@ -215,6 +224,7 @@ class Switcher:
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
         lesser_evil: bool = False,
+        self_iocp: bool = True,
     ):
         if readout is not None and getattr(solver.params, "predict", True) is False:
             raise ValueError("a readout needs the solver's predicted trajectory: predict=True")
@@ -236,6 +246,7 @@ class Switcher:
         self.iocp_guard = None if iocp_guard is None else float(iocp_guard)
         self.include_target_cost = bool(include_target_cost)
         self.lesser_evil = bool(lesser_evil)
+        self.self_iocp = bool(self_iocp)
         self.readout = readout
         self.direct = bool(direct)
         pure = type(solver).pure_step
@@ -247,6 +258,7 @@ class Switcher:
             share_cache,
             self.include_target_cost,
             self.lesser_evil,
+            self.self_iocp,
         )
         # what the compiled step gets: the pair alone (the paper's iOCP), or with the options
         self._rho: Any = self.rho
@@ -295,7 +307,7 @@ class Switcher:
           target: ``O_task``, the commanded OCP, from the current numbers; None (or
             ``prev`` itself) when no switch is pending: ``prev`` is then checked and
             solved as the target (and, if it turned infeasible, assisted by
-            ``iOCP(prev, prev)``, as Algorithm 2 does).
+            ``iOCP(prev, prev)``, as Algorithm 2 does, unless ``self_iocp=False``).
           state: from :meth:`init` or the previous step.
           x0: the measured state.
 

@@ -464,6 +464,20 @@ def test_beyond_paper_conditions_change_only_the_episodes_they_concern():
     ]
     args = paper_table.parse_args(["--literal-parts", "euclidean"])
     assert [c.name for c in paper_table.conditions_for(args)] == ["main", "literal_euclidean"]
+    # Without the iOCP of a task with itself: the proposed method's builder only, keyed
+    # apart, and reaching the builder and the in-graph controller the workers make.
+    from benchmarks.experiment.factories import make_builder
+    from mpcbuilder.driving.closed_loop import controller
+
+    (no_self,) = episode_specs([CONDITIONS["no_self_iocp"]], [100])
+    assert no_self.builder["self_iocp"] is False and no_self.key != keys["mpcbuilder"]
+    assert all("self_iocp" not in s.builder for s in main[:2])  # earlier rows keep keys
+    built = make_builder(no_self)
+    assert built.switcher.self_iocp is False and controller(built).self_iocp is False
+    assert make_builder(main[0]).switcher.self_iocp is True
+    args = paper_table.parse_args(["--no-self-iocp", "--algorithm2"])
+    names = [c.name for c in paper_table.conditions_for(args)]
+    assert names == ["main", "algorithm2", "no_self_iocp"]
 
 
 def test_controller_options_reach_the_builder_only_where_set():

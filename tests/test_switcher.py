@@ -297,6 +297,50 @@ def test_infeasible_target_is_assisted_n_max_times_then_rejected():
     assert res.mode is Mode.TARGET and not res.switching and state.n_iocp == 0
 
 
+def test_without_self_iocp_an_infeasible_prev_is_solved_as_itself():
+    prev = cart(v_max=1.0)  # |v| = 2 now: prev is infeasible from the first stage
+    state = cart_switcher().init(cart())
+    # Algorithm 2 (the default) assists prev with iOCP(prev, prev) and counts the step
+    res, after = cart_switcher().step(prev, None, state, X0)
+    assert res.mode is Mode.IOCP and after.n_iocp == 1 and not res.switching
+    # self_iocp=False: prev itself, at once, nothing counted, nothing rejected
+    sw = cart_switcher(self_iocp=False)
+    res, after = sw.step(prev, None, state, X0)
+    assert res.mode is Mode.PREV and after.n_iocp == 0
+    assert not (res.switching or res.rejected or res.accepted or res.feasible)
+    assert res.violation.constraint == "v_max"
+    # ... which is the solve a baseline without a switcher makes from the same state
+    direct, _ = cart_switcher(direct=True).step(prev, None, state, X0)
+    np.testing.assert_allclose(res.u, direct.u, atol=1e-5)
+    # a switch pending is assisted as before, and rejected after n_max steps
+    never = cart(v_max=-1.0)
+    modes = []
+    for _ in range(4):
+        res, state = sw.step(cart(), never, state, X0)
+        modes.append(res.mode)
+    assert modes == [Mode.IOCP] * 3 + [Mode.PREV] and res.rejected
+
+
+def test_decide_without_self_iocp_reads_pending_per_episode():
+    # the in-graph loop calls decide under vmap: one episode switching, one not (the
+    # target's check is what decides; both OCPs here are infeasible)
+    import jax.numpy as jnp
+
+    from mpcbuilder.switch_step import decide
+
+    prev, target = cart(v_max=1.0), cart(v_max=-1.0)
+    solver_state = cart_switcher().init(cart()).solver
+
+    def modes(self_iocp):
+        def one(pending):
+            return decide(prev, target, solver_state, 0, 3, X0, pending, self_iocp=self_iocp)[0]
+
+        return jax.vmap(one)(jnp.array([True, False])).tolist()
+
+    assert modes(True) == [Mode.IOCP, Mode.IOCP]
+    assert modes(False) == [Mode.IOCP, Mode.PREV]
+
+
 def test_n_max_zero_rejects_at_once_and_retarget_restarts_the_count():
     sw = cart_switcher(n_max=0)
     res, _ = sw.step(cart(), cart(v_max=-1.0), sw.init(cart()), X0)

@@ -104,6 +104,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         help="add LVLM-MPCBuilder with Algorithm 2 as written (no lesser-evil rule)",
     )
     what.add_argument(
+        "--no-self-iocp",
+        action="store_true",
+        help="add LVLM-MPCBuilder whose iOCP assists switches only: a task being executed "
+        "that turned infeasible is solved as it is (beyond the paper)",
+    )
+    what.add_argument(
         "--braking-leader",
         action="store_true",
         help="add the condition braking_leader: the ACC that allows for the leader braking "
@@ -367,53 +373,44 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
     return args
 
 
+#: The flags that add conditions, in report order: (the flag's dest, the named condition
+#: it adds; None: ``--literal-parts``, one condition per part).
+CONDITION_FLAGS: tuple[tuple[str, str | None], ...] = (
+    ("no_safety_instruction", "no_safety"),
+    ("no_iocp", "no_iocp"),
+    ("literal", "literal"),
+    ("literal_parts", None),
+    ("ego_seen", "ego_seen"),
+    ("algorithm2", "algorithm2"),
+    ("no_self_iocp", "no_self_iocp"),
+    ("feasibility_menu", "menu"),
+    ("braking_leader", "braking_leader"),
+    ("measured_braking", "measured_braking"),
+    ("ess_floor", "ess_floor"),
+    ("braking_ess", "braking_ess"),
+    ("abort_solved", "abort_solved"),
+    ("braking_abort", "braking_abort"),
+    ("target_lane_abort", "target_lane_abort"),
+    ("previous_default", "previous_default"),
+    ("iocp_margin", "iocp_margin"),
+    ("turned_bodies", "turned_bodies"),
+    ("turned_margin", "turned_margin"),
+    ("idle_continues", "idle_continues"),
+    ("turned_margin_idle", "turned_margin_idle"),
+    ("task_lane_leader", "task_lane_leader"),
+)
+
+
 def conditions_for(args: argparse.Namespace) -> list[Condition]:
     """The conditions the flags ask for, in report order (the main one always first)."""
     out = [CONDITIONS["main"]]
-    if args.no_safety_instruction:
-        out.append(CONDITIONS["no_safety"])
-    if args.no_iocp:
-        out.append(CONDITIONS["no_iocp"])
-    if args.literal:
-        out.append(CONDITIONS["literal"])
-    if args.literal_parts is not None:
-        from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS
+    for dest, name in CONDITION_FLAGS:
+        if name is None and args.literal_parts is not None:
+            from mpcbuilder.driving.envs.highway_setup import LITERAL_PARTS
 
-        out += [literal_part_condition(p) for p in args.literal_parts or LITERAL_PARTS]
-    if args.ego_seen:
-        out.append(CONDITIONS["ego_seen"])
-    if args.algorithm2:
-        out.append(CONDITIONS["algorithm2"])
-    if args.feasibility_menu:
-        out.append(CONDITIONS["menu"])
-    if args.braking_leader:
-        out.append(CONDITIONS["braking_leader"])
-    if args.measured_braking:
-        out.append(CONDITIONS["measured_braking"])
-    if args.ess_floor:
-        out.append(CONDITIONS["ess_floor"])
-    if args.braking_ess:
-        out.append(CONDITIONS["braking_ess"])
-    if args.abort_solved:
-        out.append(CONDITIONS["abort_solved"])
-    if args.braking_abort:
-        out.append(CONDITIONS["braking_abort"])
-    if args.target_lane_abort:
-        out.append(CONDITIONS["target_lane_abort"])
-    if args.previous_default:
-        out.append(CONDITIONS["previous_default"])
-    if args.iocp_margin:
-        out.append(CONDITIONS["iocp_margin"])
-    if args.turned_bodies:
-        out.append(CONDITIONS["turned_bodies"])
-    if args.turned_margin:
-        out.append(CONDITIONS["turned_margin"])
-    if args.idle_continues:
-        out.append(CONDITIONS["idle_continues"])
-    if args.turned_margin_idle:
-        out.append(CONDITIONS["turned_margin_idle"])
-    if args.task_lane_leader:
-        out.append(CONDITIONS["task_lane_leader"])
+            out += [literal_part_condition(p) for p in args.literal_parts or LITERAL_PARTS]
+        elif name is not None and getattr(args, dest):
+            out.append(CONDITIONS[name])
     for r in sorted(set(args.recklessness_sweep or ())):
         out.append(sweep_condition(r))
     return out

@@ -1,7 +1,8 @@
 """What a condition of the experiment is: :class:`Condition`, and the methods it applies to.
 
-The named conditions (``main`` and its ablations, the options beyond the paper) and how
-they become episodes are :mod:`benchmarks.experiment.conditions`, which re-exports these.
+The named conditions (``main`` and its ablations, the options beyond the paper) are
+:mod:`benchmarks.experiment.named_conditions`; how they become episodes is
+:mod:`benchmarks.experiment.conditions`, which re-exports both.
 Nothing heavy is imported here (see that module).
 """
 
@@ -37,6 +38,10 @@ class Condition:
       lesser_evil: LVLM-MPCBuilder takes an infeasible lane change when keeping the lane is
         infeasible too and no less so, and aborts alike (beyond Algorithm 2; on by
         default, off in the ``algorithm2`` condition).
+      self_iocp: LVLM-MPCBuilder assists a task being executed that turned infeasible
+        with ``iOCP(O, O)``, as Algorithm 2 does (True, the default); False solves it as
+        it is (:class:`~mpcbuilder.Switcher`'s ``self_iocp``; the ``no_self_iocp``
+        condition).
       ego_target_speed: the NPCs see the ego as a follower with this target speed
         (:class:`~mpcbuilder.driving.envs.highway_config.HighwayConfig`); None: as
         highway-env ships.
@@ -84,6 +89,7 @@ class Condition:
     literal: bool | tuple[str, ...] = False
     feasibility_menu: bool = False
     lesser_evil: bool = True
+    self_iocp: bool = True
     ego_target_speed: float | None = None
     leader_decel: float | None = None
     engage_at_safe_distance: bool | None = None

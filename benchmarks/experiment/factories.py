@@ -58,6 +58,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         use_switcher=b["use_switcher"],
         n_max=b.get("n_max", 50),  # rows from before n_max was in the key ran with 50
         lesser_evil=b.get("lesser_evil", False),  # rows from before the rule ran without it
+        self_iocp=b.get("self_iocp", True),
         leader_decel=b.get("leader_decel", 0.0),
         engage_at_safe_distance=b.get("engage_at_safe_distance", False),
         predict_leader_braking=b.get("predict_leader_braking", False),

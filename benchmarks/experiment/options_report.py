@@ -1,7 +1,8 @@
 """The controller's options against the main condition, episode by episode: what an
-option of the ACC, of MPPI or of the abort test (``measured_braking``, ``ess_floor``,
-``abort_solved``, ``braking_abort``, ``target_lane_abort``, ``iocp_margin``, and Table I's ACC,
-``literal_braking_leader``) changes on the same seeds, the same scenes and the same planner.
+option of the ACC, of MPPI, of the switcher or of the abort test (``measured_braking``,
+``ess_floor``, ``no_self_iocp``, ``abort_solved``, ``braking_abort``, ``target_lane_abort``,
+``iocp_margin``, and Table I's ACC, ``literal_braking_leader``) changes on the same seeds,
+the same scenes and the same planner.
 
 A paired view, because two conditions on the same seeds share their traffic: an
 episode's collision either stays, goes or appears, and the difference of the travel
@@ -27,6 +28,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
     fields = (
         "predict_leader_braking",
         "min_ess",
+        "self_iocp",
         "abort_solves_keep",
         "abort_only_for_target_lane",
         "task_lane_leader",

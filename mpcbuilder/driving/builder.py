@@ -60,6 +60,11 @@ class MPCBuilder:
         too and no less so (:class:`~mpcbuilder.switcher.Switcher`), and, consistently, a
         lane change that turns infeasible is aborted only when keeping the origin lane is
         feasible or less infeasible than going on.
+      self_iocp: True (Algorithm 2): the task being executed, if it turns infeasible with
+        no switch pending, is assisted by ``iOCP(O, O)`` for up to ``n_max`` steps; False:
+        it is solved as it is (:class:`~mpcbuilder.switcher.Switcher`). Either way such a
+        step's status is ASSISTED while the iOCP runs and REJECTED when ``O`` itself is
+        solved though infeasible; the planner's feedback is not changed by it.
       abort_solves_keep: with ``lesser_evil``, that abort test checks "keep the origin
         lane" with a plan of its own (one more solve on the steps where a lane change
         being executed is infeasible), not with the lane change's inputs
@@ -97,6 +102,7 @@ class MPCBuilder:
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
         lesser_evil: bool = False,
+        self_iocp: bool = True,
         abort_solves_keep: bool = False,
         abort_only_for_target_lane: bool = False,
         idle_continues: bool = False,
@@ -135,6 +141,7 @@ class MPCBuilder:
             iocp_margin=iocp_margin,
             iocp_guard=iocp_guard,
             lesser_evil=lesser_evil,
+            self_iocp=self_iocp,
         )
         self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()

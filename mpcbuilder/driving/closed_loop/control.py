@@ -80,7 +80,7 @@ class Controller:
       rho: the switcher's iOCP weights as its compiled step takes them (the pair, or a
         mapping with the options).
       n_max: the iOCP step limit.
-      use_switcher, lesser_evil: the builder's switching settings (static).
+      use_switcher, lesser_evil, self_iocp: the builder's switching settings (static).
       include_target_cost, abort_solves_keep: the builder's settings (static).
       abort_only_for_target_lane, idle_continues: the builder's settings of those names
         (static).
@@ -92,6 +92,7 @@ class Controller:
     n_max: Array
     use_switcher: bool = static(True)
     lesser_evil: bool = static(False)
+    self_iocp: bool = static(True)
     include_target_cost: bool = static(False)
     abort_solves_keep: bool = static(False)
     abort_only_for_target_lane: bool = static(False)
@@ -119,6 +120,7 @@ def controller(builder: Any) -> Controller:
         n_max=jnp.asarray(switcher.n_max, jnp.int32),
         use_switcher=builder.use_switcher,
         lesser_evil=switcher.lesser_evil,
+        self_iocp=switcher.self_iocp,
         include_target_cost=switcher.include_target_cost,
         abort_solves_keep=builder.abort_solves_keep,
         abort_only_for_target_lane=builder.abort_only_for_target_lane,
@@ -162,6 +164,7 @@ def solve(
             pending,
             include_target_cost=c.include_target_cost,
             lesser_evil=c.lesser_evil,
+            self_iocp=c.self_iocp,
         )
     else:
         out = direct_step(mppi_step, c.params, target, state, x0)
@@ -253,7 +256,15 @@ def solve_batch(
         x0, prev, target = _ocps(c, p, tasks)
         pending = _pending(tasks)
         mode, _, feas = decide(
-            prev, target, state, tasks.n_iocp, c.n_max, x0, pending, lesser_evil=c.lesser_evil
+            prev,
+            target,
+            state,
+            tasks.n_iocp,
+            c.n_max,
+            x0,
+            pending,
+            lesser_evil=c.lesser_evil,
+            self_iocp=c.self_iocp,
         )
         # the target and the previous OCP share the superset structure: solve the one picked
         picked = jax.tree.map(lambda a, b: jnp.where(mode == Mode.PREV, a, b), prev, target)

@@ -209,6 +209,7 @@ def highway_builder(
     iocp_margin: float | None = None,
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
+    self_iocp: bool = True,
     abort_solves_keep: bool = False,
     abort_only_for_target_lane: bool = False,
     idle_continues: bool | None = None,
@@ -240,6 +241,9 @@ def highway_builder(
         whose leader is too close is refused for the very constraint it would escape,
         and the iOCP brakes behind that leader until the gap is all but closed
         (``docs/design/iocp.md``).
+      self_iocp: Algorithm 2's ``iOCP(O, O)`` for a task being executed that turned
+        infeasible with no switch pending (see :class:`MPCBuilder`); False solves the
+        task as it is.
       abort_solves_keep: the abort test checks keeping the origin lane with a plan of its
         own (see :class:`MPCBuilder`); False checks it with the lane change's inputs.
       abort_only_for_target_lane: a lane change failing only on its longitudinal
@@ -280,6 +284,7 @@ def highway_builder(
         iocp_margin=margin or None,  # 0: no margin leaf, the paper's iOCP exactly
         iocp_guard=iocp_guard,
         lesser_evil=lesser_evil,
+        self_iocp=self_iocp,
         abort_solves_keep=abort_solves_keep,
         abort_only_for_target_lane=abort_only_for_target_lane,
         idle_continues=HIGHWAY_IDLE_CONTINUES if idle_continues is None else idle_continues,
