@@ -73,6 +73,28 @@ def test_closed_gap_is_assisted_then_rejected_and_reverted():
     assert abs(sim.ego[1] - 4.0) < 0.5  # it never moved into the occupied lane
 
 
+@pytest.mark.parametrize("self_iocp", [True, False])
+def test_a_kept_lane_turning_infeasible_is_assisted_or_solved_as_it_is(self_iocp):
+    # A leader 8 m ahead, 5 m/s slower: keeping the lane fails the ACC's safety distance
+    # with no switch pending. Algorithm 2 assists it with iOCP(O_LK, O_LK); without the
+    # self-iOCP it is solved as it is. Neither is a request: no counts, no feedback.
+    sim = SceneSim([0, 4, 0, 25], [[8, 4, 20, 0]])
+    b = make_builder(self_iocp=self_iocp)
+    b.reset(sim.obs())
+    seen = []
+    for _ in range(2):
+        u, rep = b.step(sim.obs())
+        assert rep.violation.constraint == "adaptive_cruise/d_safe" and not rep.switching
+        seen.append((rep.status, rep.iocp_steps))
+        sim.step(u)
+    if self_iocp:
+        assert seen == [(SwitchStatus.ASSISTED, 1), (SwitchStatus.ASSISTED, 2)]
+    else:
+        assert seen == [(SwitchStatus.INFEASIBLE, 0)] * 2
+    assert b.feedback() is None and b.stats == type(b.stats)()
+    assert b.task == b.target == Task.keep(1)
+
+
 def test_small_gap_is_assisted_by_adjusting_speed():
     # The target-lane car is 7 m ahead (d_safe_lc = 10 m): the iOCP must slow the ego down
     # until the gap is open, then the lane change is accepted as "assisted".

@@ -63,7 +63,7 @@ class MPCBuilder:
       self_iocp: True (Algorithm 2): the task being executed, if it turns infeasible with
         no switch pending, is assisted by ``iOCP(O, O)`` for up to ``n_max`` steps; False:
         it is solved as it is (:class:`~mpcbuilder.switcher.Switcher`). Either way such a
-        step's status is ASSISTED while the iOCP runs and REJECTED when ``O`` itself is
+        step's status is ASSISTED while the iOCP runs and INFEASIBLE when ``O`` itself is
         solved though infeasible; the planner's feedback is not changed by it.
       abort_solves_keep: with ``lesser_evil``, that abort test checks "keep the origin
         lane" with a plan of its own (one more solve on the steps where a lane change
@@ -379,6 +379,8 @@ class MPCBuilder:
             if switching:
                 self._feedback = Feedback(command, SwitchStatus.ASSISTED, steps, violation)
             return SwitchStatus.ASSISTED
+        if not switching:  # the task being executed, solved as it is though infeasible
+            return SwitchStatus.INFEASIBLE
         # Mode.PREV: rejected; revert so later steps do not retry until a new command.
         if switching:
             if self._target.is_lane_change:

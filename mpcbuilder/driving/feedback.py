@@ -10,11 +10,18 @@ from mpcbuilder.report import Violation
 
 
 class SwitchStatus(enum.StrEnum):
-    """Outcome of the MPC Switcher for the commanded task (Algorithm 2)."""
+    """Outcome of the MPC Switcher for the commanded task (Algorithm 2).
+
+    The members' order is the episode logs' status codes (0 feasible, 1 assisted,
+    2 rejected, 3 infeasible): append, never reorder."""
 
     FEASIBLE = "feasible"  # the target OCP passed the check and is being solved
     ASSISTED = "assisted"  # the iOCP is steering towards the target's feasible set
     REJECTED = "rejected"  # n_max iOCP steps passed: reverted to the previous OCP
+    # No switch pending: the task being executed failed its check and is solved as it is
+    # (after n_max steps of iOCP(O, O), or at once with self_iocp=False). A step's status
+    # only: the planner's feedback is about its commands, never this.
+    INFEASIBLE = "infeasible"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -43,7 +43,9 @@ class StepReport:
     """What happened in one control step.
 
     Attributes:
-      status: feasible / assisted / rejected for the commanded task this step.
+      status: feasible / assisted / rejected for the commanded task this step; infeasible
+        when no switch was pending and the task being executed was solved as it is though
+        it failed its check (:class:`~mpcbuilder.driving.feedback.SwitchStatus`).
       task: the task being executed after this step (``O_prev`` of the next step).
       target: the commanded task.
       switching: True while a task switch is pending (target differs from the task).

@@ -174,3 +174,21 @@ def test_direct_mode_rules_follow_the_host_builder():
     for name in ("accepted_directly", "completed", "idle_in_lane_change"):
         assert out["stats"][name] > 0, out["stats"]
     assert out["continued_idle"] == 0  # without idle_continues: "keep the target lane"
+
+
+def test_a_task_solved_as_it_is_though_infeasible_is_infeasible_not_rejected():
+    # Mode.PREV with no switch pending (self_iocp=False, or n_max steps of iOCP(O, O)) is
+    # the host's SwitchStatus.INFEASIBLE; with a switch pending it is the rejection.
+    from mpcbuilder.driving.closed_loop.tasks import STAT_NAMES, TaskCode
+    from mpcbuilder.switcher import Mode
+
+    keep = initial_tasks(jnp.int32(1))
+    left = keep._replace(target=TaskCode(jnp.int32(codes.LANE_LEFT), jnp.int32(0), jnp.int32(1)))
+    out = Outcome(jnp.int32(Mode.PREV), jnp.bool_(False), jnp.float32(1.0), True, 0.0)
+    centres = jnp.array([0.0, 4.0, 8.0])
+    for tasks, expected in ((keep, SwitchStatus.INFEASIBLE), (left, SwitchStatus.REJECTED)):
+        new, status = _advance(tasks, out, jnp.float32(4.0), jnp.int32(1), centres)
+        assert codes.STATUSES[int(status)] is expected
+        assert _jtask(new.target) == _jtask(keep.task)  # nothing pending afterwards
+        rejected = int(new.stats[STAT_NAMES.index("rejected")])
+        assert rejected == (expected is SwitchStatus.REJECTED)  # only a request is counted

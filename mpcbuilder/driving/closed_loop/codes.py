@@ -4,8 +4,9 @@ The host loop speaks :class:`~mpcbuilder.driving.commands.Command` and
 :class:`~mpcbuilder.driving.feedback.SwitchStatus`; a ``lax.scan`` over an episode carries
 int32 codes instead. The codes of the MPC methods' three commands are their positions in
 :data:`COMMANDS`; the statuses keep the host log's codes (0 feasible, 1 assisted,
-2 rejected), so a recorded episode reads back into an
-:class:`~mpcbuilder.driving.envs.episode.EpisodeLog` unchanged.
+2 rejected, 3 infeasible: :class:`~mpcbuilder.driving.feedback.SwitchStatus`'s order),
+so a recorded episode reads back into an :class:`~mpcbuilder.driving.envs.episode.EpisodeLog`
+unchanged.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ __all__ = [
     "COMMANDS",
     "FEASIBLE",
     "IDLE",
+    "INFEASIBLE",
     "LANE_LEFT",
     "LANE_RIGHT",
     "REJECTED",
@@ -33,8 +35,8 @@ COMMANDS = (Command.IDLE, Command.LANE_LEFT, Command.LANE_RIGHT)
 IDLE, LANE_LEFT, LANE_RIGHT = 0, 1, 2
 
 #: Switch statuses, code = position (the host log's ``status`` codes).
-STATUSES = (SwitchStatus.FEASIBLE, SwitchStatus.ASSISTED, SwitchStatus.REJECTED)
-FEASIBLE, ASSISTED, REJECTED = 0, 1, 2
+STATUSES = tuple(SwitchStatus)
+FEASIBLE, ASSISTED, REJECTED, INFEASIBLE = (STATUSES.index(s) for s in SwitchStatus)
 
 
 def lane_offset(code):

@@ -24,7 +24,14 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
-from mpcbuilder.driving.closed_loop.codes import ASSISTED, FEASIBLE, IDLE, REJECTED, lane_offset
+from mpcbuilder.driving.closed_loop.codes import (
+    ASSISTED,
+    FEASIBLE,
+    IDLE,
+    INFEASIBLE,
+    REJECTED,
+    lane_offset,
+)
 from mpcbuilder.driving.step_report import LANE_REACHED, BuilderStats
 from mpcbuilder.switch_step import Mode
 
@@ -243,6 +250,7 @@ def advance(
     task = _pick(taken, target, task)
     target = _pick(rejecting, task, target)
     status = jnp.where(taken, FEASIBLE, jnp.where(assisting, ASSISTED, REJECTED))
+    status = jnp.where(rejecting & ~switching, INFEASIBLE, status)
     # the abort of a lane change that turned infeasible before the ego left its lane
     executing = (
         jnp.asarray(use_switcher)

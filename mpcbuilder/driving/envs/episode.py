@@ -34,7 +34,7 @@ from mpcbuilder.driving.scene import Observation
 from mpcbuilder.driving.step_report import LANE_REACHED
 
 METHODS = ("mpcbuilder", "direct", "pid")
-_STATUS_CODE = {SwitchStatus.FEASIBLE: 0, SwitchStatus.ASSISTED: 1, SwitchStatus.REJECTED: 2}
+_STATUS_CODE = {status: code for code, status in enumerate(SwitchStatus)}  # its order
 
 
 @dataclasses.dataclass(frozen=True)

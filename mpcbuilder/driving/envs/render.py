@@ -12,7 +12,12 @@ import numpy as np
 from mpcbuilder.driving.envs.episode import EpisodeLog
 from mpcbuilder.driving.envs.highway import PixelTransform
 
-_STATUS_COLOUR = {"feasible": (40, 160, 40), "assisted": (230, 150, 0), "rejected": (210, 30, 30)}
+_STATUS_COLOUR = {
+    "feasible": (40, 160, 40),
+    "assisted": (230, 150, 0),
+    "rejected": (210, 30, 30),
+    "infeasible": (120, 60, 170),
+}
 
 
 def annotate(
@@ -141,7 +146,7 @@ def plot_episode(log: EpisodeLog, lane_centers: np.ndarray, path: Path, title: s
     ax_y.plot(t, ego[:, 1], color="k", lw=1.5, label="ego y")
     n = len(arr["status"])
     st = arr["status"]
-    for code, name in ((1, "assisted"), (2, "rejected")):
+    for code, name in ((1, "assisted"), (2, "rejected"), (3, "infeasible")):
         mask = st == code
         if mask.any():
             ax_y.scatter(
