@@ -379,13 +379,12 @@ class MPCBuilder:
             if switching:
                 self._feedback = Feedback(command, SwitchStatus.ASSISTED, steps, violation)
             return SwitchStatus.ASSISTED
-        if not switching:  # the task being executed, solved as it is though infeasible
+        if not switching:  # Mode.PREV: the task being executed, solved as it is though infeasible
             return SwitchStatus.INFEASIBLE
         # Mode.PREV: rejected; revert so later steps do not retry until a new command.
-        if switching:
-            if self._target.is_lane_change:
-                self.stats.rejected += 1
-            self._feedback = Feedback(command, SwitchStatus.REJECTED, steps, violation)
+        if self._target.is_lane_change:
+            self.stats.rejected += 1
+        self._feedback = Feedback(command, SwitchStatus.REJECTED, steps, violation)
         self._target = self._task
         return SwitchStatus.REJECTED
 

@@ -36,7 +36,7 @@ IDLE, LANE_LEFT, LANE_RIGHT = 0, 1, 2
 
 #: Switch statuses, code = position (the host log's ``status`` codes).
 STATUSES = tuple(SwitchStatus)
-FEASIBLE, ASSISTED, REJECTED, INFEASIBLE = (STATUSES.index(s) for s in SwitchStatus)
+FEASIBLE, ASSISTED, REJECTED, INFEASIBLE = range(len(STATUSES))
 
 
 def lane_offset(code):

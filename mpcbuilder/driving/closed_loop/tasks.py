@@ -249,8 +249,9 @@ def advance(
     fb_status = jnp.where(fb_set, fb_status, tasks.feedback_status)
     task = _pick(taken, target, task)
     target = _pick(rejecting, task, target)
-    status = jnp.where(taken, FEASIBLE, jnp.where(assisting, ASSISTED, REJECTED))
-    status = jnp.where(rejecting & ~switching, INFEASIBLE, status)
+    # Mode.PREV is a rejection only with a switch pending; else the task solved as it is
+    solved_as_is = jnp.where(switching, REJECTED, INFEASIBLE)
+    status = jnp.where(taken, FEASIBLE, jnp.where(assisting, ASSISTED, solved_as_is))
     # the abort of a lane change that turned infeasible before the ego left its lane
     executing = (
         jnp.asarray(use_switcher)
