@@ -14,13 +14,14 @@ pid            LVLM2PID: highway-env's ``DiscreteMetaAction`` controller, a plan
 =============  ====================================================================
 
 A condition says what changes (the prompt's safety instruction, the iOCP, the planner's
-recklessness, Table I's literal costs). :func:`episode_specs` crosses both with the seeds
-into :class:`EpisodeSpec` values. A spec holds the *resolved* settings (the planner's
-recklessness, not "default"), and its :attr:`EpisodeSpec.key` is a hash of exactly those:
-two conditions that resolve to the same episode (the sweep's default point and the main
-condition, for the offline planner) share one key, so the episode runs once and both read
-it. The key is also what the JSONL resume matches on, so a row is never attributed to a
-setting it was not run with.
+recklessness, Table I's literal costs); the named ones are
+:mod:`benchmarks.experiment.named_conditions`, re-exported here. :func:`episode_specs`
+crosses both with the seeds into :class:`EpisodeSpec` values. A spec holds the *resolved*
+settings (the planner's recklessness, not "default"), and its :attr:`EpisodeSpec.key` is
+a hash of exactly those: two conditions that resolve to the same episode (the sweep's
+default point and the main condition, for the offline planner) share one key, so the
+episode runs once and both read it. The key is also what the JSONL resume matches on, so
+a row is never attributed to a setting it was not run with.
 
 What a spec becomes in a worker (scenario, builder, planner, loop settings) is
 :mod:`benchmarks.experiment.factories`. Nothing heavy (JAX, highway-env) is imported here:
