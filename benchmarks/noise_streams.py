@@ -18,7 +18,8 @@ bodies without the margin), ``margin`` (the margin without turned bodies), ``ess
 default with MPPI's effective-sample-size floor at 1 % of K, ``MPPI(min_ess=0.01)``: where
 no sample is feasible, the weights otherwise sit on one sample, whose noise is then the
 input applied), ``no_self`` (the default without the iOCP of a task with itself,
-``self_iocp=False``: a task being executed that turned infeasible is solved as it is).
+``self_iocp=False``: a task being executed that turned infeasible is solved as it is),
+``keep_lane_self`` (``self_iocp="keep_lane"``: so is a lane change, a kept lane is not).
 The planner is ``idle`` (IDLE at every plan: the ego must stay in its
 lane) or ``offline`` (the experiment's, at the safety instruction's recklessness). The
 method is LVLM-MPCBuilder (``mpcbuilder``, the default) or LVLM2MPC (``direct``: the
@@ -41,6 +42,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "margin": {"turned_bodies": False},
     "ess": {"min_ess": 0.01},
     "no_self": {"self_iocp": False},
+    "keep_lane_self": {"self_iocp": "keep_lane"},
 }
 #: The MPC methods: the switcher (LVLM-MPCBuilder) or the direct solve (LVLM2MPC).
 METHODS = ("mpcbuilder", "direct")

@@ -299,6 +299,7 @@ class Switcher:
         target: OCP | None,
         state: SwitcherState,
         x0: Mapping[str, Any],
+        assist_prev: bool | None = None,
     ) -> tuple[SwitchResult, SwitcherState]:
         """One control step of Algorithm 2.
 
@@ -310,18 +311,29 @@ class Switcher:
             ``iOCP(prev, prev)``, as Algorithm 2 does, unless ``self_iocp=False``).
           state: from :meth:`init` or the previous step.
           x0: the measured state.
+          assist_prev: with no switch pending, whether an infeasible ``prev`` is assisted
+            by ``iOCP(prev, prev)`` on this step; None: ``self_iocp``. False solves it as
+            itself, e.g. for the tasks of yours that the iOCP should not hold back (a
+            traced limit of 0: no recompilation). Ignored while a switch is pending.
+
+        Raises:
+          ValueError: ``assist_prev=True`` on a switcher built with ``self_iocp=False``.
 
         Returns:
           ``(result, state)``; see :class:`SwitchResult` for what the caller does next.
         """
         switching = target is not None and target is not prev
+        if assist_prev and not self.self_iocp:
+            raise ValueError("assist_prev=True needs a switcher built with self_iocp=True")
+        assist = self.self_iocp if assist_prev is None else bool(assist_prev)
         target = prev if target is None else target
         x0 = {k: as_float(v) for k, v in x0.items()}
         params = self.solver.params
         if self.direct:
             out = self._step(params, target, state.solver, x0)
         else:
-            n, n_max = np.int32(state.n_iocp), np.int32(self.n_max)
+            n = np.int32(state.n_iocp)
+            n_max = np.int32(self.n_max if switching or assist else 0)
             pending = np.asarray(switching)
             out = self._step(params, prev, target, self._rho, state.solver, n, n_max, x0, pending)
         u = np.asarray(out.u)  # the one host transfer that must wait for the solve

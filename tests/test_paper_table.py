@@ -475,9 +475,15 @@ def test_beyond_paper_conditions_change_only_the_episodes_they_concern():
     built = make_builder(no_self)
     assert built.switcher.self_iocp is False and controller(built).self_iocp is False
     assert make_builder(main[0]).switcher.self_iocp is True
-    args = paper_table.parse_args(["--no-self-iocp", "--algorithm2"])
+    (kept,) = episode_specs([CONDITIONS["self_iocp_keep_lane"]], [100])
+    assert kept.builder["self_iocp"] == "keep_lane" and kept.key not in {
+        no_self.key,
+        *keys.values(),
+    }
+    assert controller(make_builder(kept)).self_iocp == "keep_lane"
+    args = paper_table.parse_args(["--self-iocp-keep-lane", "--no-self-iocp", "--algorithm2"])
     names = [c.name for c in paper_table.conditions_for(args)]
-    assert names == ["main", "algorithm2", "no_self_iocp"]
+    assert names == ["main", "algorithm2", "no_self_iocp", "self_iocp_keep_lane"]
 
 
 def test_controller_options_reach_the_builder_only_where_set():

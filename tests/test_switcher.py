@@ -73,7 +73,7 @@ def test_closed_gap_is_assisted_then_rejected_and_reverted():
     assert abs(sim.ego[1] - 4.0) < 0.5  # it never moved into the occupied lane
 
 
-@pytest.mark.parametrize("self_iocp", [True, False])
+@pytest.mark.parametrize("self_iocp", [True, False, "keep_lane"])
 def test_a_kept_lane_turning_infeasible_is_assisted_or_solved_as_it_is(self_iocp):
     # A leader 8 m ahead, 5 m/s slower: keeping the lane fails the ACC's safety distance
     # with no switch pending. Algorithm 2 assists it with iOCP(O_LK, O_LK); without the
@@ -87,7 +87,7 @@ def test_a_kept_lane_turning_infeasible_is_assisted_or_solved_as_it_is(self_iocp
         assert rep.violation.constraint == "adaptive_cruise/d_safe" and not rep.switching
         seen.append((rep.status, rep.iocp_steps))
         sim.step(u)
-    if self_iocp:
+    if self_iocp:  # "keep_lane" too: this is a kept lane
         assert seen == [(SwitchStatus.ASSISTED, 1), (SwitchStatus.ASSISTED, 2)]
     else:
         assert seen == [(SwitchStatus.INFEASIBLE, 0)] * 2
@@ -341,6 +341,26 @@ def test_without_self_iocp_an_infeasible_prev_is_solved_as_itself():
         res, state = sw.step(cart(), never, state, X0)
         modes.append(res.mode)
     assert modes == [Mode.IOCP] * 3 + [Mode.PREV] and res.rejected
+
+
+def test_assist_prev_false_solves_an_infeasible_prev_as_itself_on_that_step_only():
+    # the per-step choice for tasks of the caller's that the iOCP should not hold back:
+    # a traced limit, so the same compiled step serves both
+    prev = cart(v_max=1.0)
+    sw = cart_switcher()
+    state = sw.init(cart())
+    res, after = sw.step(prev, None, state, X0, assist_prev=False)
+    assert res.mode is Mode.PREV and after.n_iocp == 0 and not res.rejected
+    direct, _ = cart_switcher(direct=True).step(prev, None, state, X0)
+    np.testing.assert_allclose(res.u, direct.u, atol=1e-5)
+    res, after = sw.step(prev, None, state, X0)  # the next step assists it again
+    assert res.mode is Mode.IOCP and after.n_iocp == 1
+    # a pending switch is assisted whatever assist_prev says
+    res, _ = sw.step(cart(), cart(v_max=-1.0), state, X0, assist_prev=False)
+    assert res.mode is Mode.IOCP and res.switching
+    assert sw.compilations == 1
+    with pytest.raises(ValueError, match="self_iocp=True"):
+        cart_switcher(self_iocp=False).step(prev, None, state, X0, assist_prev=True)
 
 
 def test_decide_without_self_iocp_reads_pending_per_episode():

@@ -109,6 +109,12 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         help="add LVLM-MPCBuilder whose iOCP assists switches only: a task being executed "
         "that turned infeasible is solved as it is (beyond the paper)",
     )
+    p.add_argument(
+        "--self-iocp-keep-lane",
+        action="store_true",
+        help="add LVLM-MPCBuilder whose iOCP of a task with itself holds a kept lane only: "
+        "a lane change being executed that turned infeasible is solved as it is",
+    )
     what.add_argument(
         "--braking-leader",
         action="store_true",
@@ -383,6 +389,7 @@ CONDITION_FLAGS: tuple[tuple[str, str | None], ...] = (
     ("ego_seen", "ego_seen"),
     ("algorithm2", "algorithm2"),
     ("no_self_iocp", "no_self_iocp"),
+    ("self_iocp_keep_lane", "self_iocp_keep_lane"),
     ("feasibility_menu", "menu"),
     ("braking_leader", "braking_leader"),
     ("measured_braking", "measured_braking"),

@@ -41,7 +41,8 @@ class Condition:
       self_iocp: LVLM-MPCBuilder assists a task being executed that turned infeasible
         with ``iOCP(O, O)``, as Algorithm 2 does (True, the default); False solves it as
         it is (:class:`~mpcbuilder.Switcher`'s ``self_iocp``; the ``no_self_iocp``
-        condition).
+        condition); ``"keep_lane"`` assists a kept lane so, not a lane change
+        (:class:`~mpcbuilder.driving.MPCBuilder`; the ``self_iocp_keep_lane`` condition).
       ego_target_speed: the NPCs see the ego as a follower with this target speed
         (:class:`~mpcbuilder.driving.envs.highway_config.HighwayConfig`); None: as
         highway-env ships.
@@ -89,7 +90,7 @@ class Condition:
     literal: bool | tuple[str, ...] = False
     feasibility_menu: bool = False
     lesser_evil: bool = True
-    self_iocp: bool = True
+    self_iocp: bool | str = True
     ego_target_speed: float | None = None
     leader_decel: float | None = None
     engage_at_safe_distance: bool | None = None

@@ -121,8 +121,8 @@ def builder_identity(
         if condition.feasibility_menu:  # only when on: the paper's keys stay as they were
             out["menu"] = True
         out["lesser_evil"] = bool(condition.lesser_evil)
-        if not condition.self_iocp:  # only when off: the keys of the rows before it stay
-            out["self_iocp"] = False
+        if condition.self_iocp is not True:  # only when not the default: keys stay
+            out["self_iocp"] = condition.self_iocp
         if condition.abort_solves_keep:  # only when on, like the options below
             out["abort_solves_keep"] = True
         if condition.abort_only_for_target_lane:

@@ -67,6 +67,18 @@ NO_SELF_IOCP = Condition(
     self_iocp=False,
 )
 
+#: Beyond Algorithm 2: the iOCP of a task with itself for a kept lane only. A lane change
+#: being executed that turned infeasible is solved as it is (as in ``no_self_iocp``); a
+#: kept lane that turned infeasible (a leader braking) is assisted by iOCP(O_LK, O_LK).
+#: Probed with a scratch patch at commit 4073588 (docs/design/iocp.md).
+SELF_IOCP_KEEP_LANE = Condition(
+    "self_iocp_keep_lane",
+    "LVLM-MPCBuilder's iOCP of a task with itself holds a kept lane only, not a lane change "
+    "(beyond the paper)",
+    methods=("mpcbuilder",),
+    self_iocp="keep_lane",
+)
+
 #: The tuned ACC, named: since the builder's default became this ACC (a leader that may
 #: brake as hard as the ego is assumed to, 4 m/s^2, and an ACC that takes over as soon as
 #: that distance reaches the leader), it is ``main``, and its episodes share main's keys.
@@ -242,6 +254,7 @@ CONDITIONS: dict[str, Condition] = {
         EGO_SEEN,
         ALGORITHM2,
         NO_SELF_IOCP,
+        SELF_IOCP_KEEP_LANE,
         BRAKING_LEADER,
         MEASURED_BRAKING,
         ESS_FLOOR,

@@ -62,9 +62,10 @@ class MPCBuilder:
         feasible or less infeasible than going on.
       self_iocp: True (Algorithm 2): the task being executed, if it turns infeasible with
         no switch pending, is assisted by ``iOCP(O, O)`` for up to ``n_max`` steps; False:
-        it is solved as it is (:class:`~mpcbuilder.switcher.Switcher`). Either way such a
-        step's status is ASSISTED while the iOCP runs and INFEASIBLE when ``O`` itself is
-        solved though infeasible; the planner's feedback is not changed by it.
+        it is solved as it is (:class:`~mpcbuilder.switcher.Switcher`); ``"keep_lane"``:
+        only a kept lane is assisted so, a lane change being executed is solved as it is.
+        Such a step's status is ASSISTED while the iOCP runs and INFEASIBLE when ``O``
+        itself is solved though infeasible; the planner's feedback is not changed by it.
       abort_solves_keep: with ``lesser_evil``, that abort test checks "keep the origin
         lane" with a plan of its own (one more solve on the steps where a lane change
         being executed is infeasible), not with the lane change's inputs
@@ -102,7 +103,7 @@ class MPCBuilder:
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
         lesser_evil: bool = False,
-        self_iocp: bool = True,
+        self_iocp: bool | str = True,
         abort_solves_keep: bool = False,
         abort_only_for_target_lane: bool = False,
         idle_continues: bool = False,
@@ -116,6 +117,9 @@ class MPCBuilder:
                     f"{name} changes the lesser-evil abort test: it needs "
                     "lesser_evil=True and use_switcher=True"
                 )
+        if self_iocp not in (True, False, "keep_lane"):
+            raise ValueError(f"self_iocp must be True, False or 'keep_lane', got {self_iocp!r}")
+        self.self_iocp = self_iocp
         self.abort_solves_keep = bool(abort_solves_keep)
         self.abort_only_for_target_lane = bool(abort_only_for_target_lane)
         self.idle_continues = bool(idle_continues)
@@ -141,7 +145,7 @@ class MPCBuilder:
             iocp_margin=iocp_margin,
             iocp_guard=iocp_guard,
             lesser_evil=lesser_evil,
-            self_iocp=self_iocp,
+            self_iocp=bool(self_iocp),
         )
         self._state: SwitcherState | None = None  # solver state and iOCP count
         self.stats = BuilderStats()
@@ -324,8 +328,10 @@ class MPCBuilder:
         else:
             prev_ocp = target_ocp
         before = self._state
+        # "keep_lane": a lane change being executed is not held back by iOCP(O, O)
+        assist = False if self.self_iocp == "keep_lane" and self._task.is_lane_change else None
         res, self._state = self.switcher.step(
-            prev_ocp, target_ocp if switching else None, self._state, x0
+            prev_ocp, target_ocp if switching else None, self._state, x0, assist
         )
         u, violation = res.u, res.violation
         status = self._advance(res)

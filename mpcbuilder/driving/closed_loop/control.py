@@ -80,7 +80,8 @@ class Controller:
       rho: the switcher's iOCP weights as its compiled step takes them (the pair, or a
         mapping with the options).
       n_max: the iOCP step limit.
-      use_switcher, lesser_evil, self_iocp: the builder's switching settings (static).
+      use_switcher, lesser_evil, self_iocp: the builder's switching settings (static;
+        ``self_iocp`` True, False or ``"keep_lane"``).
       include_target_cost, abort_solves_keep: the builder's settings (static).
       abort_only_for_target_lane, idle_continues: the builder's settings of those names
         (static).
@@ -92,7 +93,7 @@ class Controller:
     n_max: Array
     use_switcher: bool = static(True)
     lesser_evil: bool = static(False)
-    self_iocp: bool = static(True)
+    self_iocp: bool | str = static(True)
     include_target_cost: bool = static(False)
     abort_solves_keep: bool = static(False)
     abort_only_for_target_lane: bool = static(False)
@@ -120,7 +121,7 @@ def controller(builder: Any) -> Controller:
         n_max=jnp.asarray(switcher.n_max, jnp.int32),
         use_switcher=builder.use_switcher,
         lesser_evil=switcher.lesser_evil,
-        self_iocp=switcher.self_iocp,
+        self_iocp=builder.self_iocp,
         include_target_cost=switcher.include_target_cost,
         abort_solves_keep=builder.abort_solves_keep,
         abort_only_for_target_lane=builder.abort_only_for_target_lane,
@@ -159,12 +160,12 @@ def solve(
             c.rho,
             state,
             tasks.n_iocp,
-            c.n_max,
+            _n_max(c, tasks),
             x0,
             pending,
             include_target_cost=c.include_target_cost,
             lesser_evil=c.lesser_evil,
-            self_iocp=c.self_iocp,
+            self_iocp=bool(c.self_iocp),
         )
     else:
         out = direct_step(mppi_step, c.params, target, state, x0)
@@ -182,6 +183,14 @@ def solve(
 def _pending(tasks: BuilderTasks) -> Array:
     """A switch is pending: the commanded task is not the one being executed."""
     return ~tasks.target.equals(tasks.task)
+
+
+def _n_max(c: Controller, tasks: BuilderTasks) -> Array:
+    """The iOCP limit of this step: 0 for a lane change being executed under
+    ``self_iocp="keep_lane"`` (the host builder's ``assist_prev=False``)."""
+    if c.self_iocp != "keep_lane":
+        return c.n_max
+    return jnp.where(_pending(tasks) | ~tasks.task.is_lane_change, c.n_max, 0)
 
 
 def _x0(p: Perceived) -> dict:
@@ -260,11 +269,11 @@ def solve_batch(
             target,
             state,
             tasks.n_iocp,
-            c.n_max,
+            _n_max(c, tasks),
             x0,
             pending,
             lesser_evil=c.lesser_evil,
-            self_iocp=c.self_iocp,
+            self_iocp=bool(c.self_iocp),
         )
         # the target and the previous OCP share the superset structure: solve the one picked
         picked = jax.tree.map(lambda a, b: jnp.where(mode == Mode.PREV, a, b), prev, target)

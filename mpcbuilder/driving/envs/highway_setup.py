@@ -209,7 +209,7 @@ def highway_builder(
     iocp_margin: float | None = None,
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
-    self_iocp: bool = True,
+    self_iocp: bool | str = True,
     abort_solves_keep: bool = False,
     abort_only_for_target_lane: bool = False,
     idle_continues: bool | None = None,
@@ -243,7 +243,7 @@ def highway_builder(
         (``docs/design/iocp.md``).
       self_iocp: Algorithm 2's ``iOCP(O, O)`` for a task being executed that turned
         infeasible with no switch pending (see :class:`MPCBuilder`); False solves the
-        task as it is.
+        task as it is; ``"keep_lane"`` assists a kept lane only.
       abort_solves_keep: the abort test checks keeping the origin lane with a plan of its
         own (see :class:`MPCBuilder`); False checks it with the lane change's inputs.
       abort_only_for_target_lane: a lane change failing only on its longitudinal
