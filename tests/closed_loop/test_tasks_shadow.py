@@ -85,8 +85,8 @@ def _shadow(
     seen: dict = {}
     spy_step = builder.switcher.step
 
-    def spy(prev, target, state, x0):
-        res, new = spy_step(prev, target, state, x0)
+    def spy(prev, target, state, x0, *args):  # args: the builder's assist_prev
+        res, new = spy_step(prev, target, state, x0, *args)
         seen.update(res=res, before=state, x0=x0)
         return res, new
 
