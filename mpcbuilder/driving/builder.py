@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any
+from typing import Any, Literal
 
 import jax.numpy as jnp
 import numpy as np
@@ -103,7 +103,7 @@ class MPCBuilder:
         iocp_margin: float | None = None,
         iocp_guard: float | None = None,
         lesser_evil: bool = False,
-        self_iocp: bool | str = True,
+        self_iocp: bool | Literal["keep_lane"] = True,
         abort_solves_keep: bool = False,
         abort_only_for_target_lane: bool = False,
         idle_continues: bool = False,

@@ -160,7 +160,7 @@ def solve(
             c.rho,
             state,
             tasks.n_iocp,
-            _n_max(c, tasks),
+            _n_max(c, tasks, pending),
             x0,
             pending,
             include_target_cost=c.include_target_cost,
@@ -185,12 +185,12 @@ def _pending(tasks: BuilderTasks) -> Array:
     return ~tasks.target.equals(tasks.task)
 
 
-def _n_max(c: Controller, tasks: BuilderTasks) -> Array:
+def _n_max(c: Controller, tasks: BuilderTasks, pending: Array) -> Array:
     """The iOCP limit of this step: 0 for a lane change being executed under
     ``self_iocp="keep_lane"`` (the host builder's ``assist_prev=False``)."""
     if c.self_iocp != "keep_lane":
         return c.n_max
-    return jnp.where(_pending(tasks) | ~tasks.task.is_lane_change, c.n_max, 0)
+    return jnp.where(pending | ~tasks.task.is_lane_change, c.n_max, 0)
 
 
 def _x0(p: Perceived) -> dict:
@@ -269,7 +269,7 @@ def solve_batch(
             target,
             state,
             tasks.n_iocp,
-            _n_max(c, tasks),
+            _n_max(c, tasks, pending),
             x0,
             pending,
             lesser_evil=c.lesser_evil,

@@ -35,6 +35,7 @@ during a lane change continues it (:data:`HIGHWAY_IDLE_CONTINUES`).
 from __future__ import annotations
 
 from collections.abc import Collection
+from typing import Literal
 
 from mpcbuilder.driving.assigner import HighwayAssigner
 from mpcbuilder.driving.builder import MPCBuilder
@@ -209,7 +210,7 @@ def highway_builder(
     iocp_margin: float | None = None,
     iocp_guard: float | None = None,
     lesser_evil: bool = True,
-    self_iocp: bool | str = True,
+    self_iocp: bool | Literal["keep_lane"] = True,
     abort_solves_keep: bool = False,
     abort_only_for_target_lane: bool = False,
     idle_continues: bool | None = None,
