@@ -103,9 +103,10 @@ def _step_cache(
     shared: bool,
     include_target_cost: bool = False,
     lesser_evil: bool = False,
-    self_iocp: bool = True,
 ) -> StructureCache:
-    key = (solve, direct, readout, include_target_cost, lesser_evil, self_iocp)
+    # self_iocp is not compiled in: the host sets the step's iOCP limit (0 when prev is
+    # not to be assisted), so switchers that differ only in it share their programs
+    key = (solve, direct, readout, include_target_cost, lesser_evil)
     if shared and key in _SHARED:
         return _SHARED[key]
     if direct:
@@ -117,7 +118,6 @@ def _step_cache(
             readout=readout,
             include_target_cost=include_target_cost,
             lesser_evil=lesser_evil,
-            self_iocp=self_iocp,
         )
     cache = StructureCache(fn, maxsize=size, name="switcher_step")
     if shared:
@@ -258,7 +258,6 @@ class Switcher:
             share_cache,
             self.include_target_cost,
             self.lesser_evil,
-            self.self_iocp,
         )
         # what the compiled step gets: the pair alone (the paper's iOCP), or with the options
         self._rho: Any = self.rho
