@@ -512,9 +512,17 @@ def test_controller_options_reach_the_builder_only_where_set():
         assert "leader_decel" not in s.builder  # Table I as written: the paper's ACC
     b = make_builder(episode_specs([CONDITIONS["ess_floor"]], [100])[0])
     assert float(b.solver.params.min_ess) == pytest.approx(0.01) and b.solver.params.ess_floor
-    args = paper_table.parse_args(["--braking-leader", "--ess-floor"])
+    # MPPI's updates per step: both methods, keyed only when not the paper's one
+    iterated = episode_specs([CONDITIONS["mppi_iterations"]], [100])
+    assert [s.method for s in iterated] == ["mpcbuilder", "direct"]
+    for s in iterated:
+        assert s.builder["mppi_iterations"] == 3 and s.key != main[s.method].key
+        assert "mppi_iterations" not in main[s.method].builder
+        assert make_builder(s).solver.params.iterations == 3
+    assert make_builder(main["mpcbuilder"]).solver.params.iterations == 1
+    args = paper_table.parse_args(["--braking-leader", "--ess-floor", "--mppi-iterations"])
     names = [c.name for c in paper_table.conditions_for(args)]
-    assert names == ["main", "braking_leader", "ess_floor"]
+    assert names == ["main", "braking_leader", "ess_floor", "mppi_iterations"]
 
 
 def test_the_default_s_three_options_and_the_conditions_without_them():

@@ -136,6 +136,11 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "(beyond the paper)",
     )
     what.add_argument(
+        "--mppi-iterations",
+        action="store_true",
+        help="add both MPC methods with three MPPI updates per control step (beyond the paper)",
+    )
+    what.add_argument(
         "--braking-ess",
         action="store_true",
         help="add both MPC methods with --braking-leader and MPPI's effective-sample-size "
@@ -394,6 +399,7 @@ CONDITION_FLAGS: tuple[tuple[str, str | None], ...] = (
     ("braking_leader", "braking_leader"),
     ("measured_braking", "measured_braking"),
     ("ess_floor", "ess_floor"),
+    ("mppi_iterations", "mppi_iterations"),
     ("braking_ess", "braking_ess"),
     ("abort_solved", "abort_solved"),
     ("braking_abort", "braking_abort"),

@@ -59,6 +59,7 @@ class Condition:
       predict_leader_braking: the ACC predicts its leader at the leader's measured braking
         (:class:`~mpcbuilder.driving.HighwayAssigner`; False: at constant speed).
       min_ess: MPPI's effective-sample-size floor, a fraction of K (0: none).
+      mppi_iterations: MPPI updates per control step, both MPC methods (1: the paper's).
       abort_solves_keep: LVLM-MPCBuilder's abort test checks keeping the origin lane with
         a plan of its own (:class:`~mpcbuilder.driving.MPCBuilder`; False: with the lane
         change's inputs).
@@ -96,6 +97,7 @@ class Condition:
     engage_at_safe_distance: bool | None = None
     predict_leader_braking: bool = False
     min_ess: float = 0.0
+    mppi_iterations: int = 1
     abort_solves_keep: bool = False
     abort_only_for_target_lane: bool = False
     iocp_margin: float | None = None

@@ -63,6 +63,7 @@ def make_builder(spec: EpisodeSpec) -> Any:
         engage_at_safe_distance=b.get("engage_at_safe_distance", False),
         predict_leader_braking=b.get("predict_leader_braking", False),
         min_ess=b.get("min_ess", 0.0),
+        mppi_iterations=b.get("mppi_iterations", 1),
         turned_bodies=b.get("turned_bodies", False),
         task_lane_leader=b.get("task_lane_leader", False),
         abort_solves_keep=b.get("abort_solves_keep", False),

@@ -142,6 +142,8 @@ def builder_identity(
         out["predict_leader_braking"] = True
     if condition.min_ess:
         out["min_ess"] = float(condition.min_ess)
+    if condition.mppi_iterations != 1:
+        out["mppi_iterations"] = int(condition.mppi_iterations)
     if turned:
         out["turned_bodies"] = True
     if condition.task_lane_leader:

@@ -114,6 +114,17 @@ ESS_FLOOR = Condition(
     min_ess=0.01,
 )
 
+#: Beyond the paper: three MPPI updates per control step (each from the last, fresh noise).
+#: In the spawn scenes of the near-miss work (seeds 115, 118, 121: spawned close behind a
+#: braking leader, a zero warm start) one update a step brakes hard only by step 2-4 and
+#: leaves the steering to one sample's noise (docs/design/iocp.md).
+MPPI_ITERATIONS = Condition(
+    "mppi_iterations",
+    "both MPC methods run three MPPI updates per control step (beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    mppi_iterations=3,
+)
+
 #: Beyond the paper: braking_leader, and MPPI's ESS floor at 5 % of K: in the episodes that
 #: braking_leader's relatives lose, the ego is held in the iOCP with no feasible sample and
 #: MPPI's weights on one sample (ESS 1), whose noise is the input applied
@@ -258,6 +269,7 @@ CONDITIONS: dict[str, Condition] = {
         BRAKING_LEADER,
         MEASURED_BRAKING,
         ESS_FLOOR,
+        MPPI_ITERATIONS,
         BRAKING_ESS,
         ABORT_SOLVED,
         BRAKING_ABORT,

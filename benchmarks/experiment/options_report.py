@@ -28,6 +28,7 @@ def option_conditions(conditions: Sequence[Condition]) -> list[Condition]:
     fields = (
         "predict_leader_braking",
         "min_ess",
+        "mppi_iterations",
         "self_iocp",
         "abort_solves_keep",
         "abort_only_for_target_lane",

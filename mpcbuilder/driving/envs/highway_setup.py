@@ -216,6 +216,7 @@ def highway_builder(
     idle_continues: bool | None = None,
     n_slots: int = 6,
     min_ess: float = 0.0,
+    mppi_iterations: int = 1,
     trig: str = "xla",
     **assigner_options: float,
 ) -> MPCBuilder:
@@ -255,6 +256,9 @@ def highway_builder(
       n_slots: surrounding-vehicle slots.
       min_ess: MPPI's floor on the effective sample size as a fraction of K (0: none;
         see :class:`~mpcbuilder.solvers.MPPI`).
+      mppi_iterations: MPPI updates per control step from the same state (default 1,
+        the paper's; see :class:`~mpcbuilder.solvers.MPPI`'s ``iterations``). Each
+        update costs one step's sampling again.
       trig: how the ego's bicycle computes sin/cos
         (:class:`~mpcbuilder.primitives.KinematicBicycle`): ``"xla"`` (default) or the
         faster ``"polynomial"``.
@@ -275,6 +279,7 @@ def highway_builder(
             noise_std=NOISE_STD,
             penalty=penalty,
             min_ess=min_ess,
+            iterations=mppi_iterations,
         ),
         assigner=highway_assigner(literal=literal, n_slots=n_slots, **assigner_options),
         composer=Composer(ego=KinematicBicycle(trig=trig), u_min=U_MIN, u_max=U_MAX),
