@@ -136,10 +136,9 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "(beyond the paper)",
     )
     what.add_argument(
-        "--mppi-iterations",
-        action="store_true",
-        help="add both MPC methods with three MPPI updates per control step (beyond the paper)",
-    )
+        "--mppi-iterations", action="store_true", help="add both MPC methods with three MPPI "
+        "updates per control step (beyond the paper)",
+    )  # fmt: skip
     what.add_argument(
         "--braking-ess",
         action="store_true",

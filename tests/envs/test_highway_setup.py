@@ -141,3 +141,11 @@ def test_the_bicycle_trig_reaches_the_builder_the_program_and_the_experiment_key
     assert paper_table.parse_args([]).trig == "xla"
     with pytest.raises(SystemExit):
         paper_table.parse_args(["--trig", "cordic"])
+
+
+def test_mppi_iterations_reach_the_solver_and_are_checked():
+    assert highway_builder(num_samples=8).solver.params.iterations == 1  # the paper's
+    assert highway_builder(num_samples=8, mppi_iterations=3).solver.params.iterations == 3
+    for bad in (0, 2.0):
+        with pytest.raises(ValueError, match="iterations"):
+            highway_builder(num_samples=8, mppi_iterations=bad)
