@@ -43,6 +43,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "ess": {"min_ess": 0.01},
     "no_self": {"self_iocp": False},
     "keep_lane_self": {"self_iocp": "keep_lane"},
+    "iterations": {"mppi_iterations": 3},
 }
 #: The MPC methods: the switcher (LVLM-MPCBuilder) or the direct solve (LVLM2MPC).
 METHODS = ("mpcbuilder", "direct")

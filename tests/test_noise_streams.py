@@ -59,3 +59,5 @@ def test_every_setting_is_a_highway_builder():
     built = {k: highway_builder(num_samples=64, **v) for k, v in noise_streams.SETTINGS.items()}
     assert float(built["ess"].solver.params.min_ess) == pytest.approx(0.01)  # 1 % of K (float32)
     assert float(built["default"].solver.params.min_ess) == 0.0
+    assert built["iterations"].solver.params.iterations == 3
+    assert built["default"].solver.params.iterations == 1
