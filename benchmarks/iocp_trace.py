@@ -28,8 +28,9 @@ the request ended. Each ended request is then classified (first match wins):
     did not open it.
 
 Run ``python -m benchmarks.iocp_trace --out runs/iocp_trace`` (``--seeds``,
-``--n-max``, ``--workers``); it writes ``requests.jsonl`` (one record per request, with
-its per-step trace) and ``iocp_trace.md`` (the classification table).
+``--n-max``, ``--mppi-iterations``, ``--workers``); it writes ``requests.jsonl`` (one
+record per request, with its per-step trace) and ``iocp_trace.md`` (the classification
+table).
 """
 
 from __future__ import annotations
@@ -295,6 +296,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--iocp-margin", type=float, default=None, help="penalise g_B + margin")
     ap.add_argument("--iocp-guard", type=float, default=None, help="weight of O_prev's violations")
     ap.add_argument(
+        "--mppi-iterations", type=int, default=None, help="MPPI updates per control step"
+    )
+    ap.add_argument(
         "--algorithm2",
         action="store_true",
         help="Algorithm 2 as written: no lesser-evil rule (the highway builder's default has it)",
@@ -323,6 +327,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         options["iocp_guard"] = args.iocp_guard
     if args.algorithm2:
         options["lesser_evil"] = False
+    if args.mppi_iterations is not None:
+        options["mppi_iterations"] = args.mppi_iterations
     jobs = [(s, args.n_max, args.max_steps, options) for s in args.seeds]
     if args.workers > 1:
         import multiprocessing as mp

@@ -10,6 +10,8 @@ episode hook, so each run takes seconds. The real episode path is covered end to
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -165,6 +167,52 @@ def test_a_batch_episode_the_program_could_not_finish_is_recorded_at_once(tmp_pa
         (42, "error: non-finite control", 1)
     ]
     assert ledger.retried == 0 and len(_lines(jsonl)) == 2
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (an orphan init has not reaped)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+_DRIVER = """
+import sys
+sys.path.insert(0, {root!r})
+from benchmarks.experiment.faults import HOOK, fault_spec
+from benchmarks.experiment.runner import RunSettings, run_experiment
+spec = fault_spec("hang", 1, {state!r})
+settings = RunSettings(episode_hook=HOOK, episode_timeout_s=600, pin_cores=False)
+run_experiment([spec], {jsonl!r}, workers=1, settings=settings, progress=False)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_worker_does_not_outlive_its_killed_driver(tmp_path):
+    # SIGKILL of the driver runs none of its cleanup: the worker must notice by itself.
+    import subprocess
+
+    spec = fault_spec("hang", 1, tmp_path)
+    code = _DRIVER.format(root=str(ROOT), state=str(tmp_path), jsonl=str(tmp_path / "e.jsonl"))
+    driver = subprocess.Popen([sys.executable, "-c", code])
+    pid_file = tmp_path / f"{spec.key}.pid"
+    deadline = time.monotonic() + 120
+    while not pid_file.exists() and driver.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert pid_file.exists(), "the worker never reached its episode"
+    worker = int(pid_file.read_text())
+    assert _running(worker)
+    driver.kill()
+    driver.wait()
+    deadline = time.monotonic() + 10
+    while _running(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = _running(worker)
+    if alive:
+        os.kill(worker, signal.SIGKILL)
+    assert not alive, "the worker went on hanging after its driver was killed"
 
 
 def test_settings_reject_nonsense():

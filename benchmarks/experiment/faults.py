@@ -10,7 +10,8 @@ spec: :func:`fault_spec` puts the behaviour and a state folder into the planner 
 - ``"ok"``: finishes at once;
 - ``"die"``: its worker process SIGKILLs itself (as the out-of-memory killer would);
 - ``"die_once"``: dies on its first attempt, finishes on the next one;
-- ``"hang"``: sleeps forever in the episode phase; ``"hang_setup"``: in the setup phase;
+- ``"hang"``: sleeps forever in the episode phase (writing its process id into
+  ``<state>/<key>.pid`` first); ``"hang_setup"``: in the setup phase;
 - ``"hang_once"``: hangs on its first attempt, finishes on the next one;
 - ``"raise"``: raises :class:`RuntimeError`.
 
@@ -77,7 +78,9 @@ def _first_attempt(spec: EpisodeSpec) -> bool:
     return True
 
 
-def _hang() -> None:
+def _hang(spec: EpisodeSpec) -> None:
+    # The hanging worker's pid, for a test that checks who outlives whom.
+    (Path(spec.planner["state"]) / f"{spec.key}.pid").write_text(str(os.getpid()))
     while True:
         time.sleep(3600)
 
@@ -92,13 +95,13 @@ def scripted(spec: EpisodeSpec, phase: str) -> dict[str, Any] | None:
     fault = spec.planner.get("fault") or spec.planner["faults"][str(spec.seed)]
     if phase == "setup":
         if fault == "hang_setup":
-            _hang()
+            _hang(spec)
         return None
     if fault == "die" or (fault == "die_once" and _first_attempt(spec)):
         os.kill(os.getpid(), signal.SIGKILL)
         time.sleep(60)  # the signal is on its way
     if fault == "hang" or (fault == "hang_once" and _first_attempt(spec)):
-        _hang()
+        _hang(spec)
     if fault == "raise":
         raise RuntimeError(f"injected failure in seed {spec.seed}")
     return {"success": True, "collision": False, "offroad": False, "steps": 1, "wall_s": 0.0}

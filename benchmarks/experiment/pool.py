@@ -21,7 +21,9 @@ which task a worker is running and since when:
 
 Worker ``i`` is pinned to core ``i mod cores`` of the parent's cores (when
 ``RunSettings.pin_cores``). On an interrupt (Ctrl-C) the workers are killed; finished
-episodes are already on disk. Workers ignore SIGINT, so the parent alone decides.
+episodes are already on disk. Workers ignore SIGINT, so the parent alone decides, and a
+worker whose parent is gone by any means (a ``kill``, SIGKILL, a crash) exits within a
+second (:func:`_exit_with_parent`) rather than finish its task for nobody.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ import dataclasses
 import math
 import multiprocessing
 import multiprocessing.connection as mpc
+import os
 import signal
+import threading
 import time
 import traceback
 from collections.abc import Sequence
@@ -51,9 +55,28 @@ from benchmarks.experiment.settings import RunSettings, worker_env
 __all__ = ["run_pool"]
 
 
+def _exit_with_parent(period_s: float = 1.0) -> None:
+    """Exit this process once its parent is gone.
+
+    Only SIGINT reaches the parent's ``except`` that kills the workers; a SIGTERM or a
+    SIGKILL of the driver would leave them orphaned, each running its task (an in-graph
+    batch: minutes) for a pipe nobody reads. A daemon thread notices the re-parenting.
+    """
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != parent:
+                os._exit(1)  # no cleanup: nothing of the task is worth keeping
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _serve(conn: Any, env: dict[str, str], settings: RunSettings, core: int | None) -> None:
     """A worker process's main loop: tasks in, ``begin`` and results (or errors) out."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent()
     # The worker module is imported only now, after the environment is set.
     from benchmarks.experiment.worker import init_worker
 
