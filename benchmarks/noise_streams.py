@@ -19,7 +19,10 @@ default with MPPI's effective-sample-size floor at 1 % of K, ``MPPI(min_ess=0.01
 no sample is feasible, the weights otherwise sit on one sample, whose noise is then the
 input applied), ``no_self`` (the default without the iOCP of a task with itself,
 ``self_iocp=False``: a task being executed that turned infeasible is solved as it is),
-``keep_lane_self`` (``self_iocp="keep_lane"``: so is a lane change, a kept lane is not).
+``keep_lane_self`` (``self_iocp="keep_lane"``: so is a lane change, a kept lane is not),
+``iterations`` (three MPPI updates per control step, ``mppi_iterations=3``) and
+``iterations_ess`` (three updates with the ESS floor: where every update's weights sit on
+one sample, each adds that sample's noise to the input).
 The planner is ``idle`` (IDLE at every plan: the ego must stay in its
 lane) or ``offline`` (the experiment's, at the safety instruction's recklessness). The
 method is LVLM-MPCBuilder (``mpcbuilder``, the default) or LVLM2MPC (``direct``: the
@@ -44,6 +47,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "no_self": {"self_iocp": False},
     "keep_lane_self": {"self_iocp": "keep_lane"},
     "iterations": {"mppi_iterations": 3},
+    "iterations_ess": {"mppi_iterations": 3, "min_ess": 0.01},
 }
 #: The MPC methods: the switcher (LVLM-MPCBuilder) or the direct solve (LVLM2MPC).
 METHODS = ("mpcbuilder", "direct")

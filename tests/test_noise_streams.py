@@ -61,3 +61,5 @@ def test_every_setting_is_a_highway_builder():
     assert float(built["default"].solver.params.min_ess) == 0.0
     assert built["iterations"].solver.params.iterations == 3
     assert built["default"].solver.params.iterations == 1
+    both = built["iterations_ess"].solver.params
+    assert both.iterations == 3 and float(both.min_ess) == pytest.approx(0.01)

@@ -520,9 +520,18 @@ def test_controller_options_reach_the_builder_only_where_set():
         assert "mppi_iterations" not in main[s.method].builder
         assert make_builder(s).solver.params.iterations == 3
     assert make_builder(main["mpcbuilder"]).solver.params.iterations == 1
-    args = paper_table.parse_args(["--braking-leader", "--ess-floor", "--mppi-iterations"])
-    names = [c.name for c in paper_table.conditions_for(args)]
-    assert names == ["main", "braking_leader", "ess_floor", "mppi_iterations"]
+    for s in episode_specs([CONDITIONS["mppi_iterations_ess"]], [100]):
+        params = make_builder(s).solver.params
+        assert params.iterations == 3 and float(params.min_ess) == pytest.approx(0.01)
+    flags = ["--braking-leader", "--ess-floor", "--mppi-iterations-ess", "--mppi-iterations"]
+    names = [c.name for c in paper_table.conditions_for(paper_table.parse_args(flags))]
+    assert names == [
+        "main",
+        "braking_leader",
+        "ess_floor",
+        "mppi_iterations",
+        "mppi_iterations_ess",
+    ]
 
 
 def test_the_default_s_three_options_and_the_conditions_without_them():

@@ -140,6 +140,10 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
         "updates per control step (beyond the paper)",
     )  # fmt: skip
     what.add_argument(
+        "--mppi-iterations-ess", action="store_true", help="add both MPC methods with three "
+        "MPPI updates per control step and --ess-floor's floor (beyond the paper)",
+    )  # fmt: skip
+    what.add_argument(
         "--braking-ess",
         action="store_true",
         help="add both MPC methods with --braking-leader and MPPI's effective-sample-size "
@@ -385,31 +389,16 @@ def parse_args(argv: list[str] | None = None, doc: str = "") -> argparse.Namespa
 
 #: The flags that add conditions, in report order: (the flag's dest, the named condition
 #: it adds; None: ``--literal-parts``, one condition per part).
-CONDITION_FLAGS: tuple[tuple[str, str | None], ...] = (
-    ("no_safety_instruction", "no_safety"),
-    ("no_iocp", "no_iocp"),
-    ("literal", "literal"),
-    ("literal_parts", None),
-    ("ego_seen", "ego_seen"),
-    ("algorithm2", "algorithm2"),
-    ("no_self_iocp", "no_self_iocp"),
-    ("self_iocp_keep_lane", "self_iocp_keep_lane"),
-    ("feasibility_menu", "menu"),
-    ("braking_leader", "braking_leader"),
-    ("measured_braking", "measured_braking"),
-    ("ess_floor", "ess_floor"),
-    ("mppi_iterations", "mppi_iterations"),
-    ("braking_ess", "braking_ess"),
-    ("abort_solved", "abort_solved"),
-    ("braking_abort", "braking_abort"),
-    ("target_lane_abort", "target_lane_abort"),
-    ("previous_default", "previous_default"),
-    ("iocp_margin", "iocp_margin"),
-    ("turned_bodies", "turned_bodies"),
-    ("turned_margin", "turned_margin"),
-    ("idle_continues", "idle_continues"),
-    ("turned_margin_idle", "turned_margin_idle"),
-    ("task_lane_leader", "task_lane_leader"),
+_FLAG_DESTS = (
+    "no_safety_instruction", "no_iocp", "literal", "literal_parts", "ego_seen", "algorithm2",
+    "no_self_iocp", "self_iocp_keep_lane", "feasibility_menu", "braking_leader",
+    "measured_braking", "ess_floor", "mppi_iterations", "mppi_iterations_ess", "braking_ess",
+    "abort_solved", "braking_abort", "target_lane_abort", "previous_default", "iocp_margin",
+    "turned_bodies", "turned_margin", "idle_continues", "turned_margin_idle", "task_lane_leader",
+)  # fmt: skip
+_RENAMED = {"no_safety_instruction": "no_safety", "literal_parts": None, "feasibility_menu": "menu"}
+CONDITION_FLAGS: tuple[tuple[str, str | None], ...] = tuple(
+    (dest, _RENAMED.get(dest, dest)) for dest in _FLAG_DESTS
 )
 
 

@@ -125,6 +125,18 @@ MPPI_ITERATIONS = Condition(
     mppi_iterations=3,
 )
 
+#: Beyond the paper: three MPPI updates per step with ESS_FLOOR's floor. Where no sample is
+#: feasible each update's weights sit on one sample and add its noise to the input, so
+#: three updates can swerve three times as far (seed 320, docs/at_scale.md).
+MPPI_ITERATIONS_ESS = Condition(
+    "mppi_iterations_ess",
+    "both MPC methods run three MPPI updates per control step with the ESS floor at 1 % "
+    "of K (beyond the paper)",
+    methods=("mpcbuilder", "direct"),
+    mppi_iterations=3,
+    min_ess=0.01,
+)
+
 #: Beyond the paper: braking_leader, and MPPI's ESS floor at 5 % of K: in the episodes that
 #: braking_leader's relatives lose, the ego is held in the iOCP with no feasible sample and
 #: MPPI's weights on one sample (ESS 1), whose noise is the input applied
@@ -270,6 +282,7 @@ CONDITIONS: dict[str, Condition] = {
         MEASURED_BRAKING,
         ESS_FLOOR,
         MPPI_ITERATIONS,
+        MPPI_ITERATIONS_ESS,
         BRAKING_ESS,
         ABORT_SOLVED,
         BRAKING_ABORT,
