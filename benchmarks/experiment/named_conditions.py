@@ -127,7 +127,7 @@ MPPI_ITERATIONS = Condition(
 
 #: Beyond the paper: three MPPI updates per step with ESS_FLOOR's floor. Where no sample is
 #: feasible each update's weights sit on one sample and add its noise to the input, so
-#: three updates can swerve three times as far (seed 320, docs/at_scale.md).
+#: three updates can add three such draws a step (seed 320, docs/at_scale.md).
 MPPI_ITERATIONS_ESS = Condition(
     "mppi_iterations_ess",
     "both MPC methods run three MPPI updates per control step with the ESS floor at 1 % "
