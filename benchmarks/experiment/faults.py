@@ -79,8 +79,11 @@ def _first_attempt(spec: EpisodeSpec) -> bool:
 
 
 def _hang(spec: EpisodeSpec) -> None:
-    # The hanging worker's pid, for a test that checks who outlives whom.
-    (Path(spec.planner["state"]) / f"{spec.key}.pid").write_text(str(os.getpid()))
+    # The hanging worker's pid, for a test that checks who outlives whom; written then
+    # renamed, so a reader that sees the file never reads it half-written.
+    pid_file = Path(spec.planner["state"]) / f"{spec.key}.pid"
+    pid_file.with_suffix(".pid.tmp").write_text(str(os.getpid()))
+    pid_file.with_suffix(".pid.tmp").replace(pid_file)
     while True:
         time.sleep(3600)
 
